@@ -438,7 +438,15 @@ class _FixedLag:
     def _isam_params(self) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
         p.setFactorization("QR")
-        p.setRelinearizeThreshold(self.cfg.relinearize_threshold)
+        c = self.cfg
+        thr = gtsam.ISAM2ThresholdMap()  # per variable type; every key's char must be in it
+        thr.insert(("x", np.array([c.relinearize_threshold] * 3
+                                  + [c.relinearize_position_m] * 3)))  # Pose3: [rot, pos]
+        thr.insert(("v", np.full(3, c.relinearize_velocity_mps)))
+        thr.insert(("b", np.full(6, c.relinearize_threshold)))
+        for ch in {chr(gtsam.Symbol(k).chr()) for k in self.b.global_keys()} | {"h", "f"}:
+            thr.insert((ch, np.full(3, c.relinearize_threshold)))
+        p.setRelinearizeThreshold(thr)
         p.relinearizeSkip = 1
         p.findUnusedFactorSlots = True
         return p
@@ -452,14 +460,15 @@ class _FixedLag:
         g = inc.graph()
         ts = {int(k): float(v) for k, v in inc.timestamps.items()}
         try:
-            self.smoother.update(g, inc.values, ts)
+            self.smoother.update(g, inc.values, {k: self._block(v) for k, v in ts.items()})
         except (RuntimeError, IndexError, ValueError) as exc:
             self._fallback(inc, exc)
         est = self.smoother.calculateEstimate()
         self.estimate = est
         t_now = max(ts.values()) if ts else (self.window[-1].kf.t_s if self.window else 0.0)
         self.buffer.append((t_now, inc))
-        while self.buffer and self.buffer[0][0] < t_now - self.cfg.lag_s - 10.0:
+        keep_s = self.cfg.lag_s + self.cfg.marginalize_every_s + 10.0
+        while self.buffer and self.buffer[0][0] < t_now - keep_s:
             self.buffer.popleft()
         out: list[LayerWind] = []
         if inc.keyframe is not None:
@@ -482,15 +491,24 @@ class _FixedLag:
             self.times.append(time.perf_counter() - t0)
         return out
 
+    def _block(self, t_s: float) -> float:
+        """The smoother's timestamp of a key at ``t_s``: rounded down to its block."""
+        b = self.cfg.marginalize_every_s
+        return t_s if b <= 0.0 else b * math.floor(t_s / b + 1e-9)
+
     def _capture(self, t_now: float, everything: bool = False) -> list[LayerWind]:
-        """Final estimates of keyframes that the next update will marginalise."""
+        """Final estimates of keyframes that the next update will marginalise.
+
+        The smoother marginalises keys stamped before ``latest stamp - lag_s``; the next
+        update's latest stamp is that of ``t_now + spacing`` (stamps: :meth:`_block`).
+        """
         spacing = (1.0 / self.cfg.keyframe_rate_hz if self.b.launch_t_ns is not None
                    else self.cfg.prelaunch_keyframe_s)
-        limit = t_now + spacing - self.cfg.lag_s + 0.25
+        limit = self._block(t_now + spacing + 0.25) - self.cfg.lag_s
         out: list[LayerWind] = []
         est = self.estimate
         assert est is not None
-        while self.window and (everything or self.window[0].kf.t_s < limit):
+        while self.window and (everything or self._block(self.window[0].kf.t_s) < limit):
             e = self.window.popleft()
             kf = e.kf
             if not est.exists(kf.x):
@@ -618,7 +636,7 @@ class _FixedLag:
             lm.setLinearSolverType("MULTIFRONTAL_QR")
             self.smoother = gtsam.BatchFixedLagSmoother(self.cfg.lag_s, lm)
             self.kind = "batch"
-        self.smoother.update(graph, values, ts)
+        self.smoother.update(graph, values, {k: self._block(v) for k, v in ts.items()})
 
     def diagnostics(self) -> dict[str, float | int | str | None]:
         t = np.asarray(self.times) * 1e3

@@ -261,6 +261,13 @@ class FactorGraphConfig:
         Keyframe spacing before launch (s).
     lag_s : float
         Fixed-lag smoother window (s).
+    marginalize_every_s : float
+        Fixed-lag: keys leave the window in blocks of this many seconds (the smoother sees
+        keyframe times rounded down to the block), so the window spans ``lag_s`` to
+        ``lag_s + marginalize_every_s``. Marginalising the oldest keyframe makes iSAM2
+        re-eliminate the whole chain from that leaf to the newest keys (cost proportional
+        to the lag); doing it once a block instead of once a keyframe divides that cost
+        by the keyframes per block. 0 marginalises every keyframe.
     robust_kernel : {"huber", "cauchy"} or None
         M-estimator on barometer and magnetometer factors.
     adaptive_noise : bool
@@ -321,7 +328,19 @@ class FactorGraphConfig:
     covariance_keys_per_layer : int
         Velocity keys spread through a layer for its mean covariance.
     relinearize_threshold : float
-        ISAM2 relinearisation threshold (fixed-lag).
+        ISAM2 relinearisation threshold (fixed-lag) of the rotation (rad), the biases
+        (m/s^2, rad/s) and the magnetic globals.
+    relinearize_position_m, relinearize_velocity_mps : float
+        ISAM2 relinearisation thresholds of position and velocity. The graph is linear in
+        them but for the rotation: the preintegrated IMU residuals are
+        ``C_tb,i^T (p_j - p_i - v_i dt - g dt^2/2) - dp`` and ``C_tb,i^T (v_j - v_i - g dt)
+        - dv``, whose position and velocity Jacobians depend on rotations only; the
+        pressure-height gradient (the ellipsoid normal) turns by 0.16 mrad per km of
+        horizontal shift; gravity and the model field are evaluated at the estimate
+        outside the factors. Relinearising on a position or velocity change therefore buys
+        nothing, and with thresholds of 0.05 m and 0.05 m/s it relinearised the whole
+        window at every update (measured: 8.3 ms -> 1.5 ms median per keyframe, and winds
+        no worse, README "Numbers").
     batch_max_iterations : int
         Levenberg-Marquardt iterations per batch solve.
     batch_refresh_passes : int
@@ -344,6 +363,7 @@ class FactorGraphConfig:
     keyframe_rate_hz: float = 1.0
     prelaunch_keyframe_s: float = 5.0
     lag_s: float = 60.0
+    marginalize_every_s: float = 10.0
     robust_kernel: Literal["huber", "cauchy"] | None = "huber"
     adaptive_noise: bool = True
     adaptive_window: int = 120
@@ -376,6 +396,8 @@ class FactorGraphConfig:
     launch: LaunchConfig = field(default_factory=LaunchConfig)
     covariance_keys_per_layer: int = 5
     relinearize_threshold: float = 0.05
+    relinearize_position_m: float = 1000.0
+    relinearize_velocity_mps: float = 100.0
     batch_max_iterations: int = 30
     batch_refresh_passes: int = 1
     batch_refresh_min_shift_m: float = 200.0
@@ -392,8 +414,12 @@ class FactorGraphConfig:
             raise ValueError("keyframe_rate_hz must be in (0, 1] (frames are 1 Hz)")
         if not self.prelaunch_keyframe_s >= 1.0:
             raise ValueError("prelaunch_keyframe_s must be >= 1 s")
-        if self.mode == "fixed_lag" and not self.lag_s >= self.prelaunch_guard_s + 10.0:
-            raise ValueError("lag_s must exceed prelaunch_guard_s + 10 s (pre-launch priors "
+        if self.marginalize_every_s < 0.0:
+            raise ValueError("marginalize_every_s must be >= 0")
+        if self.mode == "fixed_lag" and not (self.lag_s - self.marginalize_every_s
+                                             >= self.prelaunch_guard_s + 10.0):
+            raise ValueError("lag_s - marginalize_every_s must exceed prelaunch_guard_s "
+                             "+ 10 s (pre-launch priors "
                              "are added to keys still in the window)")
         lo, hi = self.adaptive_bounds
         if not 0.0 < lo <= 1.0 <= hi:
