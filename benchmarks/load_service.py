@@ -118,6 +118,10 @@ def main() -> int:
     ap.add_argument("--estimators", default="raw_ins")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--fsync", action="store_true", help="fsync every recorded frame")
+    ap.add_argument("--release-spread", type=float, default=0.0,
+                    help="sonde i starts i/N of this many seconds late (0: all at once, the "
+                         "worst case: identical flights whose layers complete in the same "
+                         "second)")
     ap.add_argument("--instances", type=int, default=1,
                     help="service processes (> 1: scale-out, shared recordings)")
     ap.add_argument("--json", help="write the results here too")
@@ -130,7 +134,7 @@ def main() -> int:
     results: dict[str, object] = {"sondes": args.sondes, "frames_per_sonde": args.duration,
                                   "speed": args.speed, "estimators": args.estimators,
                                   "workers": args.workers, "instances": args.instances,
-                                  "fsync": args.fsync,
+                                  "fsync": args.fsync, "release_spread_s": args.release_spread,
                                   "cpus": os.cpu_count()}
     acks: list[tuple[int, bytes]] = []
     ack_lock = threading.Lock()
@@ -178,7 +182,8 @@ def main() -> int:
                 rss_samples: list[tuple[float, int]] = []
                 period = 1.0 / args.speed
                 start = time.monotonic() + 0.5
-                events = sorted((j * period + (i / args.sondes) * period, i, j)
+                spread = args.release_spread / args.sondes
+                events = sorted(((j + i * spread) * period + (i / args.sondes) * period, i, j)
                                 for i in range(args.sondes) for j in range(args.duration))
                 next_rss = start
                 late = 0.0

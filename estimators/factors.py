@@ -81,6 +81,7 @@ __all__ = [
     "pressure_height_sigma_m",
     "make_noise",
     "make_pressure_height_factor",
+    "make_linearised_pressure_height_factor",
     "make_magnetometer_factor",
     "make_gauss_markov_velocity_factor",
     "skew3",
@@ -424,6 +425,49 @@ def make_pressure_height_factor(
         make_noise(sigma_m, robust), [pose_key],
         partial(pressure_height_error, float(h_meas_m), origin),
     )
+
+
+def make_linearised_pressure_height_factor(
+    pose_key: int,
+    h_meas_m: float,
+    sigma_m: float,
+    origin: TangentOrigin,
+    p_lin_t: FloatArray,
+    robust: RobustKernel = None,
+) -> tuple[gtsam.NoiseModelFactor, FloatArray]:
+    """The pressure-height factor as a native GTSAM factor, exact at ``p_lin_t``.
+
+    The ellipsoidal height is linearised about ``p_lin_t`` (tangent frame, m)::
+
+        h_ell(p_t) ~ h_ell(p*) + u*^T (p_t - p*),    u* = dh/dp_t at p* (unit normal)
+        e = u*^T (p_t - q),    q = p* + u* (h_meas - h_ell(p*))
+
+    realised as ``gtsam.GPSFactor(pose, q)`` (error ``p_t - q``, 3 rows) with the rank-1
+    square-root information ``R = [u*^T / sigma; 0; 0]``, so the whitened error is the
+    scalar ``u*^T (p_t - q) / sigma`` and the robust kernel sees just that. The factor
+    lives in C++: no Python call per linearisation (the custom factor's callbacks were
+    about a quarter of a one-hour batch solve).
+
+    Approximation (stated): the height surface is curved, ``h_ell`` departs from its
+    tangent plane by ``|dp_h|^2 / (2 R_E)`` for a horizontal shift ``dp_h`` of the
+    estimate from ``p*``: 0.08 m at 1 km, 7.8 m at 10 km. The graph makes each factor at
+    the predicted position and the batch solver re-makes it at its solution when
+    positions moved more than ``batch_refresh_min_shift_m`` (200 m: 3 mm).
+
+    Returns the factor and the 1 x 3 row ``u*^T`` that turns its 3-row unwhitened error
+    into the scalar height residual (m).
+    """
+    p_lin = np.asarray(p_lin_t, dtype=float)
+    h_lin, u_t = ellipsoidal_height_t(p_lin, origin)
+    u_t = u_t / float(np.linalg.norm(u_t))
+    q_t = p_lin + u_t * (float(h_meas_m) - h_lin)
+    R = np.zeros((3, 3))
+    R[0] = u_t / float(sigma_m)  # upper triangular: one full first row
+    base = gtsam.noiseModel.Gaussian.SqrtInformation(R, False)
+    noise: gtsam.noiseModel.Base = base
+    if robust is not None:
+        noise = gtsam.noiseModel.Robust.Create(make_noise(1.0, robust).robust(), base)
+    return gtsam.GPSFactor(pose_key, gtsam.Point3(*q_t), noise), u_t.reshape(1, 3)
 
 
 def make_magnetometer_factor(

@@ -64,9 +64,10 @@ from __future__ import annotations
 
 import math
 import time
+import zlib
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import gtsam
 import numpy as np
@@ -120,6 +121,25 @@ def _key_dim(key: int) -> int:
     return 6 if c in "xb" else 3
 
 
+def jacobian_diagonal(lin: gtsam.GaussianFactorGraph, dims: dict[int, int]
+                      ) -> dict[int, FloatArray]:
+    """Diagonal of ``J^T J`` per key of a linearised (whitened) graph."""
+    acc: dict[int, FloatArray] = {k: np.zeros(n) for k, n in dims.items()}
+    for i in range(lin.size()):
+        f = lin.at(i)
+        if f is None:
+            continue
+        A, _ = f.jacobian()
+        col2 = np.einsum("ij,ij->j", A, A)
+        c = 0
+        for k in f.keys():
+            k = int(k)
+            n = dims[k]
+            acc[k] += col2[c:c + n]
+            c += n
+    return acc
+
+
 def solve_levenberg_marquardt(
     graph: gtsam.NonlinearFactorGraph,
     values: gtsam.Values,
@@ -129,29 +149,44 @@ def solve_levenberg_marquardt(
     ordering: gtsam.Ordering | None = None,
     lambda_initial: float = 1e-4,
     lambda_min: float = 1e-7,
-    log: list[tuple[int, float, float]] | None = None,
+    diagonal_floor: float = 1e-6,
+    velocity_tol_mps: float | None = None,
+    scaling: Literal["marquardt", "identity"] = "identity",
+    log: list[tuple[int, float, float, float]] | None = None,
 ) -> tuple[gtsam.Values, dict[str, float]]:
     """Levenberg-Marquardt driven from Python (see the module docstring for why).
 
-    Each iteration linearises at ``values``, solves the damped least-squares problem
-    ``min |J dx + r|^2 + lambda |dx|^2`` (damping as ``sqrt(lambda) I`` rows per variable
-    on the whitened system) by multifrontal QR, retracts, and accepts the step if the
-    error decreased; ``lambda`` is multiplied by 10 after a failure and divided by 10
-    after an iteration that succeeded at its first trial (not below ``lambda_min``).
-    A floor on ``lambda`` matters here: along the nearly unobservable horizontal position
-    an undamped Gauss-Newton step jumps kilometres to explain centimetres of pressure
-    height through the ``d^2 / 2R`` curvature of the tangent plane, and fails. Stops when
-    the error decrease is below ``rel_tol * error + abs_tol`` (the default 1e-4: the tail
-    of a one-hour flight gains ~0.3 of ~1600 per iteration along its weakly observed
-    directions).
+    Each iteration linearises at ``values`` and solves the damped least-squares problem
+    ``min |J dx + r|^2 + lambda |D dx|^2`` by multifrontal QR, retracts, and accepts the
+    step if the error decreased; ``lambda`` is multiplied by 10 after a failure and
+    divided by 10 after an iteration that succeeded at its first trial (not below
+    ``lambda_min``). ``scaling="identity"``: ``D = I`` (damping rows ``sqrt(lambda) I``
+    on the whitened system). ``scaling="marquardt"``: ``D^2 = diag(J^T J)`` at the first
+    linearisation, floored at ``diagonal_floor`` and then held ([Marquardt] 1963,
+    [More] 1978), scale-invariant across variables whose information differs by ~15
+    orders of magnitude (attitude from gravity and field vs horizontal position from the
+    IMU chain alone). Identity damping freezes the weakly observed directions: good when
+    the initial values are good there (measured: navigation grade, noise-free flights),
+    bad when they are far off (uncalibrated MEMS: see ``FactorGraphConfig.batch_scaling``).
+    A floor on ``lambda`` matters: along the nearly unobservable horizontal position an
+    undamped Gauss-Newton step couples through the rotation and fails. Stops when the
+    error decrease is below ``rel_tol * error + abs_tol`` or, with ``velocity_tol_mps``,
+    when an accepted step at the damping floor (a step that damping did not shorten)
+    moves no velocity variable by more than that (m/s, any axis).
 
-    Returns the solution and ``{"iterations", "trials", "error0", "error", "time_s"}``.
+    Returns the solution and ``{"iterations", "trials", "error0", "error", "converged",
+    "time_s"}``.
     """
     t0 = time.perf_counter()
     err = graph.error(values)
     err0 = err
     keys = [int(k) for k in values.keys()]
     dims = {k: _key_dim(k) for k in keys}
+    v_keys = [k for k in keys if chr(gtsam.Symbol(k).chr()) == "v"]
+    unit = {n: gtsam.noiseModel.Unit.Create(n) for n in set(dims.values())}
+    zeros = {n: np.zeros(n) for n in set(dims.values())}
+
+    scale: dict[int, FloatArray] = {}
     damping: dict[float, gtsam.GaussianFactorGraph] = {}
 
     def damped(lin: gtsam.GaussianFactorGraph, lam: float) -> gtsam.GaussianFactorGraph:
@@ -159,10 +194,9 @@ def solve_levenberg_marquardt(
         if d is None:  # lambda takes few distinct values (powers of ten): build once each
             d = gtsam.GaussianFactorGraph()
             s = math.sqrt(lam)
-            blocks = {n: (s * np.eye(n), np.zeros(n), gtsam.noiseModel.Unit.Create(n))
-                      for n in set(dims.values())}
             for k in keys:
-                d.add(gtsam.JacobianFactor(k, *blocks[dims[k]]))
+                n = dims[k]
+                d.add(gtsam.JacobianFactor(k, np.diag(s * scale[k]), zeros[n], unit[n]))
             damping[lam] = d
         out = gtsam.GaussianFactorGraph()  # shares the factors (elimination copies them)
         out.push_back(lin)
@@ -176,26 +210,36 @@ def solve_levenberg_marquardt(
         lin = graph.linearize(values)
         if ordering is None:
             ordering = gtsam.Ordering.ColamdGaussianFactorGraph(lin)
+        if not scale:  # D from the first linearisation, then held (any fixed D > 0 is a
+            # valid Levenberg-Marquardt scaling; re-computing it cost 0.1 s per iteration)
+            if scaling == "marquardt":
+                scale.update({k: np.sqrt(np.maximum(d, diagonal_floor))
+                              for k, d in jacobian_diagonal(lin, dims).items()})
+            else:
+                scale.update({k: np.ones(n) for k, n in dims.items()})
         accepted = False
         done = False
         failed = False
         while lam <= 1e8:
             trials += 1
             try:
-                delta = damped(lin, lam).eliminateMultifrontal(ordering,
-                                                               gtsam.EliminateQR).optimize()
+                delta = damped(lin, lam).eliminateMultifrontal(
+                    ordering, gtsam.EliminateQR).optimize()
             except RuntimeError:
                 lam *= 10.0
                 failed = True
                 continue
             new = values.retract(delta)
             new_err = graph.error(new)
+            dv = max((float(np.abs(delta.at(k)).max()) for k in v_keys), default=0.0)
             if log is not None:
-                log.append((it, lam, new_err))
+                log.append((it, lam, new_err, dv))
             if math.isfinite(new_err) and new_err < err:
                 accepted = True
                 values = new
-                done = (err - new_err) <= rel_tol * err + abs_tol
+                done = ((err - new_err) <= rel_tol * err + abs_tol
+                        or (velocity_tol_mps is not None and lam <= lambda_min
+                            and dv <= velocity_tol_mps))
                 err = new_err
                 if not failed:  # keep a lambda that was needed; relax one that was not
                     lam = max(lam / 10.0, lambda_min)
@@ -205,7 +249,8 @@ def solve_levenberg_marquardt(
         if not accepted or done:
             break
     return values, {"iterations": float(it), "trials": float(trials), "error0": float(err0),
-                    "error": float(err), "time_s": time.perf_counter() - t0}
+                    "error": float(err), "converged": float(done or not accepted),
+                    "time_s": time.perf_counter() - t0}
 
 
 class QrMarginals:
@@ -434,6 +479,7 @@ class _FixedLag:
         self.times: list[float] = []
         self.fallbacks = 0
         self.last_error = ""
+        self._phase_s: float | None = None
 
     def _isam_params(self) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
@@ -492,9 +538,20 @@ class _FixedLag:
         return out
 
     def _block(self, t_s: float) -> float:
-        """The smoother's timestamp of a key at ``t_s``: rounded down to its block."""
+        """The smoother's timestamp of a key at ``t_s``: rounded down to its block.
+
+        Blocks start at ``phase + n * marginalize_every_s`` with a phase fixed per sonde
+        by its ids (CRC-32, so the same in live and replay): a station running many
+        sondes that were switched on in the same second does not marginalise all of them
+        in the same second (a marginalising update costs ~5x an ordinary one).
+        """
         b = self.cfg.marginalize_every_s
-        return t_s if b <= 0.0 else b * math.floor(t_s / b + 1e-9)
+        if b <= 0.0:
+            return t_s
+        if self._phase_s is None:
+            ids = f"{self.est._station_id}/{self.est._sonde_id}".encode()
+            self._phase_s = (zlib.crc32(ids) % 1000) / 1000.0 * b
+        return self._phase_s + b * math.floor((t_s - self._phase_s) / b + 1e-9)
 
     def _capture(self, t_now: float, everything: bool = False) -> list[LayerWind]:
         """Final estimates of keyframes that the next update will marginalise.
@@ -718,7 +775,10 @@ class _Batch:
 
         def solve(est_: gtsam.Values, n: int) -> gtsam.Values:
             nonlocal iters, trials
-            out, info_ = solve_levenberg_marquardt(self.graph, est_, n, ordering=ordering)
+            out, info_ = solve_levenberg_marquardt(
+                self.graph, est_, n, ordering=ordering,
+                velocity_tol_mps=self.cfg.batch_velocity_tol_mps,
+                scaling=self.cfg.batch_scaling)
             iters += int(info_["iterations"])
             trials += int(info_["trials"])
             self.stats["batch_error"] = info_["error"]
@@ -887,7 +947,9 @@ class _Batch:
                 self._repredict(est, done + 1, end)
             self._remake(est, done + 1, end, by_kf)
             g, vals = self._subgraph(a, end, est, by_hi)
-            sol, info = solve_levenberg_marquardt(g, vals, 8, rel_tol=1e-4)
+            sol, info = solve_levenberg_marquardt(
+                g, vals, self.cfg.batch_chunk_iterations, rel_tol=1e-4,
+                scaling=self.cfg.batch_chunk_scaling)
             it_total += int(info["iterations"])
             est.update(sol)
             for k in range(done + 1, end + 1):

@@ -306,6 +306,11 @@ class FactorGraphConfig:
         ~200 nT, a 4 mrad tilt if ignored).
     baro_model_floor_m, baro_model_frac : float
         Hypsometric model error: floor (m) plus fraction of the height above the station.
+    baro_factor : {"linearised", "exact"}
+        ``linearised``: the native GTSAM form of the pressure-height factor, exact at the
+        position where it is made (:func:`~inswind.estimators.factors.
+        make_linearised_pressure_height_factor`); ``exact``: the Python custom factor with
+        the exact ellipsoidal height at every evaluation (the reference).
     geopotential_model : {"ussa76", "wgs84"}
         Geopotential -> ellipsoidal height conversion of the pressure height.
     zero_velocity_sigma_mps, prelaunch_position_sigma_m : float
@@ -352,6 +357,18 @@ class FactorGraphConfig:
         31 urad, 0.3 mm/s^2).
     batch_chunk_keyframes : int
         Keyframes per chunk of the batch's sequential initialisation.
+    batch_chunk_iterations : int
+        Levenberg-Marquardt iterations per initialisation chunk (at most).
+    batch_scaling, batch_chunk_scaling : {"identity", "marquardt"}
+        Levenberg-Marquardt damping of the whole-flight solve and of the initialisation
+        chunks: ``lambda I`` or Marquardt's ``lambda diag(J^T J)``
+        (:func:`~inswind.estimators.fgo.solve_levenberg_marquardt`). Measured: Marquardt
+        chunks took two uncalibrated paper-part hours from 678 / 604 to 61 / 25 m/s mean
+        layer error, but a navigation-grade hour from 0.8 to 55 m/s and a noise-free
+        flight off its solution, so identity stays the default (README, open work).
+    batch_velocity_tol_mps : float or None
+        The whole-flight solve also stops once an accepted step at the damping floor
+        moves no velocity by more than this (m/s); None: error decrease only.
     batch_chunk_overlap : int
         Keyframes of the previous chunk re-solved with each chunk (its anchor lies this far
         back), so a chunk's first states are smoothed by the next chunk's data.
@@ -382,6 +399,7 @@ class FactorGraphConfig:
     field_model: Literal["wmm", "launch_site"] = "wmm"
     baro_model_floor_m: float = 1.0
     baro_model_frac: float = 2e-3
+    baro_factor: Literal["linearised", "exact"] = "linearised"
     geopotential_model: fac.GeopotentialModel = "ussa76"
     zero_velocity_sigma_mps: float = 0.02
     prelaunch_position_sigma_m: float = 3.0
@@ -402,6 +420,10 @@ class FactorGraphConfig:
     batch_refresh_passes: int = 1
     batch_refresh_min_shift_m: float = 200.0
     batch_chunk_keyframes: int = 60
+    batch_chunk_iterations: int = 8
+    batch_velocity_tol_mps: float | None = 0.25
+    batch_scaling: Literal["marquardt", "identity"] = "identity"
+    batch_chunk_scaling: Literal["marquardt", "identity"] = "identity"
     batch_chunk_overlap: int = 30
 
     def __post_init__(self) -> None:
@@ -430,6 +452,9 @@ class FactorGraphConfig:
                              f"{sorted(MEASUREMENT_FACTORIES)}")
         if self.covariance_keys_per_layer < 1:
             raise ValueError("covariance_keys_per_layer must be >= 1")
+        if self.baro_factor not in ("linearised", "exact"):
+            raise ValueError(f"baro_factor must be 'linearised' or 'exact', got "
+                             f"{self.baro_factor!r}")
         if self.field_model not in ("wmm", "launch_site"):
             raise ValueError(f"field_model must be 'wmm' or 'launch_site', got "
                              f"{self.field_model!r}")
@@ -486,10 +511,20 @@ class MeasurementRecord:
     nominal_sigma: FloatArray
     make: Callable[[float, FloatArray], gtsam.NoiseModelFactor] | None = None
     scale: float = 1.0
+    project: Callable[[], FloatArray] | None = None
 
     def whitened_residual(self, values: gtsam.Values) -> FloatArray:
-        """Unwhitened error at ``values`` divided by the nominal sigma (dimensionless)."""
-        return np.asarray(self.factor.unwhitenedError(values)) / self.nominal_sigma
+        """Unwhitened error at ``values`` divided by the nominal sigma (dimensionless).
+
+        ``project()``, when set, is the matrix taking the factor's unwhitened error to the
+        measurement residual (the linearised pressure-height factor's 3-row error to its
+        height residual, :func:`~inswind.estimators.factors.
+        make_linearised_pressure_height_factor`).
+        """
+        e = np.asarray(self.factor.unwhitenedError(values))
+        if self.project is not None:
+            e = self.project() @ e
+        return e / self.nominal_sigma
 
 
 @dataclass
@@ -635,11 +670,24 @@ def _baro_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     h_meas = ctx.h_meas_m
     origin, key, robust = ctx.origin, kf.x, cfg.robust_kernel
 
-    def make(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
-        return fac.make_pressure_height_factor(key, h_meas, sigma * scale, origin, robust)
+    if cfg.baro_factor == "exact":
+        def make(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
+            return fac.make_pressure_height_factor(key, h_meas, sigma * scale, origin, robust)
+
+        s = ctx.scale("baro")
+        return [MeasurementRecord("baro", kf.index, make(s, ctx.p_t_est), np.array([sigma]),
+                                  make, s)]
+    rows: list[FloatArray] = []
+
+    def make_lin(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
+        f, row = fac.make_linearised_pressure_height_factor(key, h_meas, sigma * scale,
+                                                            origin, p_t, robust)
+        rows[:] = [row]
+        return f
 
     s = ctx.scale("baro")
-    rec = MeasurementRecord("baro", kf.index, make(s, ctx.p_t_est), np.array([sigma]), make, s)
+    rec = MeasurementRecord("baro", kf.index, make_lin(s, ctx.p_t_est), np.array([sigma]),
+                            make_lin, s, project=lambda: rows[0])
     return [rec]
 
 

@@ -64,6 +64,8 @@ class ServiceSection:
     status_every : publish a Status every this many accepted frames (1 = every frame,
         the acknowledgement granularity of the receiver protocol).
     diag_interval_s : period of ``inswind/v1/service/{instance}/diag`` puts.
+    heap_trim_interval_s : return freed heap memory to the OS this often (glibc
+        ``malloc_trim``; 0 never): keeps resident memory flat (``service/heap.py``).
     fsync : fsync the write-ahead recording after every frame (else flush only: safe
         against a process crash, not against a power cut).
     max_time_jump_s, max_seq_jump : a frame jumping further ahead than this within a
@@ -88,6 +90,7 @@ class ServiceSection:
     queue_capacity: int = 4096
     status_every: int = 1
     diag_interval_s: float = 10.0
+    heap_trim_interval_s: float = 60.0
     fsync: bool = False
     max_time_jump_s: float = 3600.0
     max_seq_jump: int = 100_000
@@ -233,6 +236,9 @@ def validate(cfg: Config) -> None:
     for key, value in positive.items():
         if not value > 0:
             raise ConfigError(f"service.{key} must be > 0 (got {value})")
+    if not s.heap_trim_interval_s >= 0:
+        raise ConfigError(f"service.heap_trim_interval_s must be >= 0 "
+                          f"(got {s.heap_trim_interval_s})")
     if cfg.metrics.host not in ("127.0.0.1", "::1", "localhost"):
         raise ConfigError("metrics.host must be a loopback address")
     if not 0 <= cfg.metrics.port <= 65535:

@@ -36,6 +36,7 @@ from inswind.estimators.base import PROFILE_SCHEMA
 from inswind.scenarios.telemetry import TelemetryFrame
 from inswind.service import keys
 from inswind.service.config import Config, ConfigError
+from inswind.service.heap import heap_trimmer
 from inswind.service.keys import FlightKey
 from inswind.service.logs import JsonLogger, Logger
 from inswind.service.messages import DIAG_SCHEMA, ServiceDiag, encode, zenoh_encoding
@@ -427,9 +428,16 @@ class WindService:
                 query.drop()
 
     def _housekeeping(self) -> None:
+        """Diagnostics every ``diag_interval_s``; heap trim every ``heap_trim_interval_s``."""
         period = self.config.service.diag_interval_s
+        trim_every = self.config.service.heap_trim_interval_s
+        trim = heap_trimmer() if trim_every > 0 else None
+        last_trim = time.monotonic()
         while not self._stopping.wait(period):
             try:
                 self._put_diag()
             except Exception as exc:  # noqa: BLE001
                 self.log.log("warning", "diag_failed", error=repr(exc))
+            if trim is not None and time.monotonic() - last_trim >= trim_every:
+                trim()
+                last_trim = time.monotonic()

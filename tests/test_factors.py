@@ -154,6 +154,49 @@ def test_pressure_height_jacobian(p_t: np.ndarray) -> None:
     np.testing.assert_allclose(H[0], Hn, atol=1e-7)
 
 
+@pytest.mark.parametrize("p_lin", [np.array([0.0, 0.0, 5000.0]),
+                                   np.array([80e3, -40e3, 25e3])])
+def test_linearised_pressure_height_factor_against_exact(p_lin: np.ndarray) -> None:
+    """Native (GPSFactor, rank-1 information) form: equal to the exact factor at its
+    linearisation point (error and whitened Jacobian), and off by the tangent-plane sag
+    ``d^2 / (2 R)`` for a horizontal shift ``d`` (WGS-84 radius of curvature ~6.37e6 m)."""
+    sigma = 3.0
+    exact = fac.make_pressure_height_factor(7, 1234.0, sigma, ORIGIN)
+    lin, row = fac.make_linearised_pressure_height_factor(7, 1234.0, sigma, ORIGIN, p_lin)
+    rot = gtsam.Rot3.Ypr(1.1, -0.3, 0.4)
+    v = gtsam.Values()
+    v.insert(7, gtsam.Pose3(rot, p_lin))
+    e_exact = float(np.asarray(exact.unwhitenedError(v))[0])
+    assert float((row @ np.asarray(lin.unwhitenedError(v)))[0]) == pytest.approx(e_exact, abs=1e-6)
+    assert lin.error(v) == pytest.approx(exact.error(v), rel=1e-9)
+    A_exact = exact.linearize(v).jacobian()[0]
+    A_lin = lin.linearize(v).jacobian()[0]
+    np.testing.assert_allclose(A_lin[0], A_exact[0], atol=1e-9)
+    np.testing.assert_allclose(A_lin[1:], 0.0, atol=0.0)
+    # a 1 km and a 10 km horizontal shift (along the local east at p_lin)
+    _, up = fac.ellipsoidal_height_t(p_lin, ORIGIN)
+    east = np.cross([0.0, 0.0, 1.0], up)
+    east /= np.linalg.norm(east)
+    for d in (1e3, 10e3):
+        w = gtsam.Values()
+        w.insert(7, gtsam.Pose3(rot, p_lin + d * east))
+        e_lin = float((row @ np.asarray(lin.unwhitenedError(w)))[0])
+        e_ex = float(np.asarray(exact.unwhitenedError(w))[0])
+        sag = d * d / (2.0 * 6.37e6)
+        assert e_ex - e_lin == pytest.approx(sag, rel=0.02)
+
+
+def test_linearised_pressure_height_factor_robust_kernel() -> None:
+    """The Huber kernel sees the scalar whitened height residual."""
+    p = np.array([1e3, 2e3, 9e3])
+    lin, _ = fac.make_linearised_pressure_height_factor(7, 1234.0, 2.0, ORIGIN, p, "huber")
+    h, _ = fac.ellipsoidal_height_t(p, ORIGIN)
+    v = gtsam.Values()
+    v.insert(7, gtsam.Pose3(gtsam.Rot3(), p))
+    r = (h - 1234.0) / 2.0  # far outside k = 1.345: Huber loss k |r| - k^2 / 2
+    assert lin.error(v) == pytest.approx(1.345 * abs(r) - 1.345**2 / 2.0, rel=1e-9)
+
+
 def test_magnetometer_factor_zero_at_truth_and_jacobians() -> None:
     rng = np.random.default_rng(11)
     b_t = np.array([-2.5e-6, 33.0e-6, -38.0e-6])
