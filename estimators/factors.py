@@ -82,6 +82,7 @@ __all__ = [
     "make_noise",
     "make_pressure_height_factor",
     "make_linearised_pressure_height_factor",
+    "linearised_pressure_height_row",
     "make_magnetometer_factor",
     "make_gauss_markov_velocity_factor",
     "skew3",
@@ -468,6 +469,15 @@ def make_linearised_pressure_height_factor(
     if robust is not None:
         noise = gtsam.noiseModel.Robust.Create(make_noise(1.0, robust).robust(), base)
     return gtsam.GPSFactor(pose_key, gtsam.Point3(*q_t), noise), u_t.reshape(1, 3)
+
+
+def linearised_pressure_height_row(factor: gtsam.NoiseModelFactor) -> FloatArray:
+    """The row ``u*^T`` (1 x 3) of a :func:`make_linearised_pressure_height_factor`
+    factor, read back from its square-root information (first row ``u*^T / sigma``)."""
+    nm = factor.noiseModel()
+    base = nm.noise() if isinstance(nm, gtsam.noiseModel.Robust) else nm
+    r0 = np.asarray(base.R())[0]
+    return (r0 / float(np.linalg.norm(r0))).reshape(1, 3)
 
 
 def make_magnetometer_factor(

@@ -62,6 +62,7 @@ Nothing here reads truth.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 import zlib
@@ -765,7 +766,7 @@ class _Batch:
         self.add(inc)
         if not self.kfs:
             return
-        est, p_eval = self._initialise()
+        est, p_eval = self._initialise_best()
         t_init = time.perf_counter()
         ordering = None  # COLAMD (faster QR than the time ordering: 0.15 s vs 0.19 s / hour)
         # a few iterations bring the positions near the solution; gravity and the model
@@ -917,7 +918,78 @@ class _Batch:
                 r.scale = s
                 self.graph.replace(i, r.factor)
 
-    def _initialise(self) -> tuple[gtsam.Values, dict[int, FloatArray]]:
+    # -- initialisation: identity or Marquardt damping, chosen by the objective ----------------
+    def _state(self) -> tuple[list[tuple[gtsam.NoiseModelFactor, float]], dict[int, FloatArray],
+                              dict[str, Any]]:
+        """What an initialisation changes: measurement factors and their scales, the
+        per-interval gravity, the adaptive-noise state."""
+        return ([(r.factor, r.scale) for _, r in self.records],
+                {k: np.array(p.n_gravity) for k, (_, p) in self.imu.items()},
+                copy.deepcopy(self.b.adaptive))
+
+    def _set_state(self, state: tuple[list[tuple[gtsam.NoiseModelFactor, float]],
+                                      dict[int, FloatArray], dict[str, Any]]) -> None:
+        facs, grav, adaptive = state
+        for (i, r), (f, sc) in zip(self.records, facs, strict=True):
+            r.factor, r.scale = f, sc
+            self.graph.replace(i, f)
+        for k, g in grav.items():
+            self.imu[k][1].n_gravity = g
+        self.b.adaptive = copy.deepcopy(adaptive)
+
+    def nominal_error(self, est: gtsam.Values) -> float:
+        """The objective with every barometer/magnetometer factor at its *nominal* sigma.
+
+        Two initialisations carry different adaptive sigma scales; comparing their own
+        objectives would favour the one that inflated its sigmas. Each measurement factor's
+        term is replaced by ``rho(|r|)`` with ``r`` its residual whitened by the nominal
+        sigma (:meth:`MeasurementRecord.whitened_residual`) and ``rho`` the factor's
+        kernel (``x^2 / 2``, or Huber's ``k |x| - k^2 / 2`` beyond ``k``).
+        """
+        k = 1.345
+        total = float(self.graph.error(est))
+        for _, r in self.records:
+            x = float(np.linalg.norm(r.whitened_residual(est)))
+            if self.cfg.robust_kernel == "huber" and r.kind in ("baro", "mag") and x > k:
+                rho = k * x - 0.5 * k * k
+            elif self.cfg.robust_kernel == "cauchy" and r.kind in ("baro", "mag"):
+                c = 2.385
+                rho = 0.5 * c * c * math.log1p((x / c) ** 2)
+            else:
+                rho = 0.5 * x * x
+            total += rho - float(r.factor.error(est))
+        return total
+
+    def _initialise_best(self) -> tuple[gtsam.Values, dict[int, FloatArray]]:
+        """:meth:`_initialise` with ``batch_chunk_scaling``; ``"best"`` runs it with
+        identity and with Marquardt damping from the same state and keeps the one of lower
+        :meth:`nominal_error` (measured: identity wins on navigation-grade and noise-free
+        flights, Marquardt on uncalibrated MEMS, ``benchmarks/fgo_scaling.py``)."""
+        mode = self.cfg.batch_chunk_scaling
+        if mode != "best":
+            return self._initialise(mode)
+        start = self._state()
+        est_i, p_i = self._initialise("identity")
+        err_i = self.nominal_error(est_i)
+        after_i = self._state()
+        stats_i = dict(self.stats)
+        self._set_state(start)
+        est_m, p_m = self._initialise("marquardt")
+        err_m = self.nominal_error(est_m)
+        self.stats["batch_init_nominal_error_identity"] = err_i
+        self.stats["batch_init_nominal_error_marquardt"] = err_m
+        if err_m < err_i:
+            self.stats["batch_init_scaling"] = "marquardt"
+            return est_m, p_m
+        self._set_state(after_i)
+        self.stats.update({k: v for k, v in stats_i.items() if k.startswith("batch_init_")
+                           and k not in ("batch_init_nominal_error_identity",
+                                         "batch_init_nominal_error_marquardt")})
+        self.stats["batch_init_scaling"] = "identity"
+        return est_i, p_i
+
+    def _initialise(self, scaling: Literal["identity", "marquardt"]
+                    ) -> tuple[gtsam.Values, dict[int, FloatArray]]:
         """Sequential chunked initialisation, causal like the live smoother.
 
         Chunks of ``batch_chunk_keyframes`` are predicted from the previous chunk's
@@ -949,7 +1021,7 @@ class _Batch:
             g, vals = self._subgraph(a, end, est, by_hi)
             sol, info = solve_levenberg_marquardt(
                 g, vals, self.cfg.batch_chunk_iterations, rel_tol=1e-4,
-                scaling=self.cfg.batch_chunk_scaling)
+                scaling=scaling)
             it_total += int(info["iterations"])
             est.update(sol)
             for k in range(done + 1, end + 1):

@@ -359,13 +359,17 @@ class FactorGraphConfig:
         Keyframes per chunk of the batch's sequential initialisation.
     batch_chunk_iterations : int
         Levenberg-Marquardt iterations per initialisation chunk (at most).
-    batch_scaling, batch_chunk_scaling : {"identity", "marquardt"}
-        Levenberg-Marquardt damping of the whole-flight solve and of the initialisation
-        chunks: ``lambda I`` or Marquardt's ``lambda diag(J^T J)``
-        (:func:`~inswind.estimators.fgo.solve_levenberg_marquardt`). Measured: Marquardt
-        chunks took two uncalibrated paper-part hours from 678 / 604 to 61 / 25 m/s mean
-        layer error, but a navigation-grade hour from 0.8 to 55 m/s and a noise-free
-        flight off its solution, so identity stays the default (README, open work).
+    batch_scaling : {"identity", "marquardt"}
+        Levenberg-Marquardt damping of the whole-flight solve: ``lambda I`` or
+        Marquardt's ``lambda diag(J^T J)`` (:func:`~inswind.estimators.fgo.
+        solve_levenberg_marquardt`).
+    batch_chunk_scaling : {"best", "identity", "marquardt"}
+        Damping of the initialisation chunks; ``best`` initialises with both and keeps
+        the one of lower objective at nominal sigmas (``_Batch.nominal_error``).
+        Measured (``benchmarks/fgo_scaling.py``): Marquardt chunks took two uncalibrated
+        paper-part hours from 678 / 604 to 61 / 25 m/s mean layer error, but a
+        navigation-grade hour from 0.8 to 55 m/s and a noise-free flight off its
+        solution; identity is the reverse.
     batch_velocity_tol_mps : float or None
         The whole-flight solve also stops once an accepted step at the damping floor
         moves no velocity by more than this (m/s); None: error decrease only.
@@ -423,7 +427,7 @@ class FactorGraphConfig:
     batch_chunk_iterations: int = 8
     batch_velocity_tol_mps: float | None = 0.25
     batch_scaling: Literal["marquardt", "identity"] = "identity"
-    batch_chunk_scaling: Literal["marquardt", "identity"] = "identity"
+    batch_chunk_scaling: Literal["best", "marquardt", "identity"] = "best"
     batch_chunk_overlap: int = 30
 
     def __post_init__(self) -> None:
@@ -511,19 +515,19 @@ class MeasurementRecord:
     nominal_sigma: FloatArray
     make: Callable[[float, FloatArray], gtsam.NoiseModelFactor] | None = None
     scale: float = 1.0
-    project: Callable[[], FloatArray] | None = None
+    project: Callable[[gtsam.NoiseModelFactor], FloatArray] | None = None
 
     def whitened_residual(self, values: gtsam.Values) -> FloatArray:
         """Unwhitened error at ``values`` divided by the nominal sigma (dimensionless).
 
-        ``project()``, when set, is the matrix taking the factor's unwhitened error to the
+        ``project(factor)``, when set, is the matrix taking the factor's unwhitened error to the
         measurement residual (the linearised pressure-height factor's 3-row error to its
         height residual, :func:`~inswind.estimators.factors.
         make_linearised_pressure_height_factor`).
         """
         e = np.asarray(self.factor.unwhitenedError(values))
         if self.project is not None:
-            e = self.project() @ e
+            e = self.project(self.factor) @ e
         return e / self.nominal_sigma
 
 
@@ -677,17 +681,13 @@ def _baro_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
         s = ctx.scale("baro")
         return [MeasurementRecord("baro", kf.index, make(s, ctx.p_t_est), np.array([sigma]),
                                   make, s)]
-    rows: list[FloatArray] = []
-
     def make_lin(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
-        f, row = fac.make_linearised_pressure_height_factor(key, h_meas, sigma * scale,
-                                                            origin, p_t, robust)
-        rows[:] = [row]
-        return f
+        return fac.make_linearised_pressure_height_factor(key, h_meas, sigma * scale,
+                                                          origin, p_t, robust)[0]
 
     s = ctx.scale("baro")
     rec = MeasurementRecord("baro", kf.index, make_lin(s, ctx.p_t_est), np.array([sigma]),
-                            make_lin, s, project=lambda: rows[0])
+                            make_lin, s, project=fac.linearised_pressure_height_row)
     return [rec]
 
 

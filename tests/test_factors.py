@@ -163,6 +163,7 @@ def test_linearised_pressure_height_factor_against_exact(p_lin: np.ndarray) -> N
     sigma = 3.0
     exact = fac.make_pressure_height_factor(7, 1234.0, sigma, ORIGIN)
     lin, row = fac.make_linearised_pressure_height_factor(7, 1234.0, sigma, ORIGIN, p_lin)
+    np.testing.assert_allclose(fac.linearised_pressure_height_row(lin), row, rtol=1e-12)
     rot = gtsam.Rot3.Ypr(1.1, -0.3, 0.4)
     v = gtsam.Values()
     v.insert(7, gtsam.Pose3(rot, p_lin))
