@@ -83,6 +83,7 @@ __all__ = [
     "make_pressure_height_factor",
     "make_linearised_pressure_height_factor",
     "linearised_pressure_height_row",
+    "make_tracking_factor",
     "make_magnetometer_factor",
     "make_gauss_markov_velocity_factor",
     "skew3",
@@ -333,15 +334,19 @@ def magnetometer_error(
     this: gtsam.CustomFactor,
     values: gtsam.Values,
     jacobians: list[FloatArray] | None,
+    has_axis_error: bool = False,
 ) -> FloatArray:
-    """Error ``C_tb^T (b_t + db_t) + M b_hi - m_b`` (tesla, shape (3,)).
+    """Error ``(I + S) C_tb^T (b_t + db_t) + M b_hi - m_b`` (tesla, shape (3,)).
 
-    Keys: ``[pose, (hard_iron), (field_error)]``: ``hard_iron`` a Vector3 in the body
-    frame, ``field_error`` ``db_t`` a Vector3 in ``t`` (the field model's error), each
-    present when its flag is set.
+    Keys: ``[pose, (hard_iron), (field_error), (axis_error)]``: ``hard_iron`` a Vector3 in
+    the body frame, ``field_error`` ``db_t`` a Vector3 in ``t`` (the field model's error),
+    ``axis_error`` ``S`` a Vector9 (row-major 3 x 3: scale-factor errors on the diagonal,
+    misalignment / soft iron off it, body frame), each present when its flag is set
+    (``S = 0`` otherwise).
 
-    Jacobians: pose ``[skew(C_tb^T (b_t + db_t)), 0]`` (3 x 6, from
-    ``Exp(dphi)^T m = m - dphi x m``); hard iron ``M``; field error ``C_tb^T``.
+    Jacobians, with ``m = C_tb^T (b_t + db_t)``: pose ``[(I + S) skew(m), 0]`` (3 x 6,
+    from ``Exp(dphi)^T m = m - dphi x m``); hard iron ``M``; field error
+    ``(I + S) C_tb^T``; axis error ``d e_i / d S_ij = m_j`` (3 x 9).
     """
     # scalar float code: numpy's small-array overhead dominated this per-evaluation cost
     keys = this.keys()
@@ -349,14 +354,21 @@ def magnetometer_error(
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = C_tb.tolist()
     bx, by, bz = b_t_t.tolist()
     i_fe = 1 + int(has_hard_iron)
+    i_ax = i_fe + int(has_field_error)
     if has_field_error:
         dx, dy, dz = values.atVector(keys[i_fe]).tolist()
         bx, by, bz = bx + dx, by + dy, bz + dz
     m0 = r00 * bx + r10 * by + r20 * bz  # m_pred = C_tb^T b_t
     m1 = r01 * bx + r11 * by + r21 * bz
     m2 = r02 * bx + r12 * by + r22 * bz
+    if has_axis_error:
+        S = values.atVector(keys[i_ax])
+        A = np.eye(3) + np.asarray(S).reshape(3, 3)
+        n0, n1, n2 = (A @ np.array([m0, m1, m2])).tolist()
+    else:
+        n0, n1, n2 = m0, m1, m2
     mx, my, mz = m_b_t.tolist()
-    e0, e1, e2 = m0 - mx, m1 - my, m2 - mz
+    e0, e1, e2 = n0 - mx, n1 - my, n2 - mz
     if has_hard_iron:
         hx, hy, hz = values.atVector(keys[1]).tolist()
         (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = M_hi.tolist()
@@ -364,13 +376,20 @@ def magnetometer_error(
         e1 = e1 + (a10 * hx + a11 * hy + a12 * hz)
         e2 = e2 + (a20 * hx + a21 * hy + a22 * hz)
     if jacobians is not None:
-        jacobians[0] = np.array([[0.0, -m2, m1, 0.0, 0.0, 0.0],
-                                 [m2, 0.0, -m0, 0.0, 0.0, 0.0],
-                                 [-m1, m0, 0.0, 0.0, 0.0, 0.0]])  # [skew(m_pred), 0]
+        sk = np.array([[0.0, -m2, m1], [m2, 0.0, -m0], [-m1, m0, 0.0]])  # skew(m_pred)
+        J = np.zeros((3, 6))
+        J[:, :3] = A @ sk if has_axis_error else sk
+        jacobians[0] = J
         if has_hard_iron:
             jacobians[1] = np.array(M_hi, dtype=float)
         if has_field_error:
-            jacobians[i_fe] = C_tb.T.copy()
+            jacobians[i_fe] = (A @ C_tb.T) if has_axis_error else C_tb.T.copy()
+        if has_axis_error:
+            mrow = np.array([m0, m1, m2])
+            Js = np.zeros((3, 9))
+            for i in range(3):
+                Js[i, 3 * i:3 * i + 3] = mrow
+            jacobians[i_ax] = Js
     return np.array([e0, e1, e2])
 
 
@@ -480,6 +499,66 @@ def linearised_pressure_height_row(factor: gtsam.NoiseModelFactor) -> FloatArray
     return (r0 / float(np.linalg.norm(r0))).reshape(1, 3)
 
 
+def make_tracking_factor(
+    pose_key: int,
+    az_rad: float,
+    el_rad: float,
+    sigma_angle_rad: float,
+    range_est_m: float,
+    range_meas_m: float | None = None,
+    sigma_range_m: float | None = None,
+    robust: RobustKernel = None,
+) -> tuple[gtsam.NoiseModelFactor, FloatArray, FloatArray]:
+    """Ground tracking (radio theodolite angles, optionally radar range) as a native factor.
+
+    The antenna is at the origin of ``t`` (the launch site); azimuth clockwise from
+    north, elevation above the tangent plane (the simulator's and a theodolite's
+    convention, :class:`inswind.scenarios.telemetry.Tracking`). With the measured line
+    of sight ``d = (cos el sin az, cos el cos az, sin el)`` and the unit vectors of
+    increasing azimuth and elevation ``e_az = (cos az, -sin az, 0)``,
+    ``e_el = (-sin el sin az, -sin el cos az, cos el)``::
+
+        e_az^T p_t = v_az,   v_az ~ N(0, (r cos(el) sigma)^2)    (azimuth error x r cos el)
+        e_el^T p_t = v_el,   v_el ~ N(0, (r sigma)^2)            (elevation error x r)
+        d^T p_t - r_meas = v_r,   v_r ~ N(0, sigma_r^2)          (radar, when measured)
+
+    i.e. the sonde's displacement off the measured ray, scaled to angles at range ``r``
+    (the measured range, else ``range_est_m``: the graph uses the pressure height over
+    ``sin(el)``). Linear in ``p_t`` (no linearisation error for a fixed ``r``), realised as
+    ``gtsam.GPSFactor(pose, q)`` with ``q = r_meas d`` (or 0) and the square-root
+    information rows above. ``cos(el)`` is floored at 0.01 near the zenith.
+
+    Returns the factor, its unit rows (k x 3) and their nominal sigmas (k,).
+    """
+    sa, ca, se, ce = math.sin(az_rad), math.cos(az_rad), math.sin(el_rad), math.cos(el_rad)
+    d = np.array([ce * sa, ce * ca, se])
+    e_az = np.array([ca, -sa, 0.0])
+    e_el = np.array([-se * sa, -se * ca, ce])
+    r = float(range_meas_m) if range_meas_m is not None else float(range_est_m)
+    r = max(r, 1.0)
+    rows = [e_az, e_el]
+    sig = [r * max(ce, 0.01) * sigma_angle_rad, r * sigma_angle_rad]
+    q = np.zeros(3)
+    if range_meas_m is not None:
+        if sigma_range_m is None or not sigma_range_m > 0.0:
+            raise ValueError("a measured range needs sigma_range_m > 0")
+        rows.append(d)
+        sig.append(float(sigma_range_m))
+        q = float(range_meas_m) * d
+    U = np.array(rows)
+    sigmas = np.array(sig)
+    R = np.zeros((3, 3))
+    R[: len(rows)] = U / sigmas[:, None]
+    # SqrtInformation wants an upper-triangular R; an orthogonal rotation of the rows
+    # leaves R^T R (the information) unchanged: use R's QR factor
+    R_ut = np.linalg.qr(R, mode="r")
+    base = gtsam.noiseModel.Gaussian.SqrtInformation(R_ut, False)
+    noise: gtsam.noiseModel.Base = base
+    if robust is not None:
+        noise = gtsam.noiseModel.Robust.Create(make_noise(1.0, robust).robust(), base)
+    return gtsam.GPSFactor(pose_key, gtsam.Point3(*q), noise), U, sigmas
+
+
 def make_magnetometer_factor(
     pose_key: int,
     m_b_t: FloatArray,
@@ -489,6 +568,7 @@ def make_magnetometer_factor(
     M_hi: FloatArray | None = None,
     field_error_key: int | None = None,
     robust: RobustKernel = None,
+    axis_error_key: int | None = None,
 ) -> gtsam.CustomFactor:
     """CustomFactor for :func:`magnetometer_error` (isotropic ``sigma_t`` tesla per axis)."""
     keys = [pose_key]
@@ -496,12 +576,14 @@ def make_magnetometer_factor(
         keys.append(hard_iron_key)
     if field_error_key is not None:
         keys.append(field_error_key)
+    if axis_error_key is not None:
+        keys.append(axis_error_key)
     M = np.eye(3) if M_hi is None else np.asarray(M_hi, dtype=float)
     return gtsam.CustomFactor(
         make_noise(np.full(3, sigma_t), robust), keys,
         partial(magnetometer_error, np.asarray(m_b_t, dtype=float),
                 np.asarray(b_t_t, dtype=float), M, hard_iron_key is not None,
-                field_error_key is not None),
+                field_error_key is not None, has_axis_error=axis_error_key is not None),
     )
 
 

@@ -119,7 +119,7 @@ class WindSample:
 # --- small numerics ------------------------------------------------------------------------
 def _key_dim(key: int) -> int:
     c = chr(gtsam.Symbol(key).chr())
-    return 6 if c in "xb" else 3
+    return 6 if c in "xb" else 9 if c == "s" else 3
 
 
 def jacobian_diagonal(lin: gtsam.GaussianFactorGraph, dims: dict[int, int]
@@ -491,8 +491,8 @@ class _FixedLag:
                                   + [c.relinearize_position_m] * 3)))  # Pose3: [rot, pos]
         thr.insert(("v", np.full(3, c.relinearize_velocity_mps)))
         thr.insert(("b", np.full(6, c.relinearize_threshold)))
-        for ch in {chr(gtsam.Symbol(k).chr()) for k in self.b.global_keys()} | {"h", "f"}:
-            thr.insert((ch, np.full(3, c.relinearize_threshold)))
+        for ch in {chr(gtsam.Symbol(k).chr()) for k in self.b.global_keys()} | {"h", "f", "s"}:
+            thr.insert((ch, np.full(9 if ch == "s" else 3, c.relinearize_threshold)))
         p.setRelinearizeThreshold(thr)
         p.relinearizeSkip = 1
         p.findUnusedFactorSlots = True
@@ -874,8 +874,9 @@ class _Batch:
             g.add(gtsam.PriorFactorConstantBias(kf.b, est.atConstantBias(kf.b),
                                                 gtsam.noiseModel.Isotropic.Sigma(6, 1e-9)))
             for key in self.b.global_keys():
-                g.add(gtsam.PriorFactorVector(key, est.atVector(key),
-                                              gtsam.noiseModel.Isotropic.Sigma(3, 1e-12)))
+                x = est.atVector(key)
+                g.add(gtsam.PriorFactorVector(key, x,
+                                              gtsam.noiseModel.Isotropic.Sigma(len(x), 1e-12)))
         return g, vals
 
     def _repredict(self, est: gtsam.Values, a: int, b: int) -> None:

@@ -12,8 +12,10 @@ Variables (per keyframe ``k``; GTSAM names at the boundary only)
           ``t`` (ENU at the launch site, see :mod:`inswind`),
 ``V(k)``  velocity ``v_t`` (m/s, resolved in ``t``, relative to the Earth),
 ``B(k)``  IMU bias ``imuBias.ConstantBias(acc, gyro)`` (body frame),
-and two optional flight-constant variables: ``HARD_IRON_KEY`` (body-frame magnetometer
-offset, T) and ``FIELD_ERROR_KEY`` (error of the geomagnetic model field in ``t``, T).
+and optional flight-constant variables: ``HARD_IRON_KEY`` (body-frame magnetometer
+offset, T), ``FIELD_ERROR_KEY`` (error of the geomagnetic model field in ``t``, T) and
+``MAG_AXIS_ERROR_KEY`` (the magnetometer's 3 x 3 scale-factor / misalignment error, a
+Vector9, without ground calibration).
 
 Factors
 -------
@@ -53,12 +55,13 @@ Factors
   heights (data, never truth). Pre-launch keyframes are sparser (``prelaunch_keyframe_s``).
 * Optional wind prior (``wind_prior``, off by default): a first-order Gauss-Markov model of
   the horizontal velocity between post-launch keyframes: climatology, not a measurement.
-* GNSS velocity and position factors when a frame carries a fix.
+* GNSS velocity and position factors when a frame carries a fix; ground-tracking angles
+  (and radar range) when it carries a ``tracking`` block.
 
 Extensibility: measurement factors are made by functions registered by name
 (:func:`register_measurement`, :data:`MEASUREMENT_FACTORIES`); the config's
-``measurements`` tuple chooses which run. A tracking-angle or radar-range factor joins
-by registering one more function of a :class:`MeasurementContext`.
+``measurements`` tuple chooses which run; ``tracking`` (radio-theodolite angles and
+radar range, :func:`~inswind.estimators.factors.make_tracking_factor`) joined that way.
 
 Adaptive noise ("adaptive" in the paper's sense): robust kernels on barometer and
 magnetometer (``robust_kernel``) and a running robust scale of the whitened residuals per
@@ -91,6 +94,7 @@ __all__ = [
     "B",
     "HARD_IRON_KEY",
     "FIELD_ERROR_KEY",
+    "MAG_AXIS_ERROR_KEY",
     "SensorNoise",
     "FactorGraphConfig",
     "Keyframe",
@@ -125,6 +129,7 @@ def B(k: int) -> int:
 
 HARD_IRON_KEY: int = int(gtsam.symbol("h", 0))
 FIELD_ERROR_KEY: int = int(gtsam.symbol("f", 0))
+MAG_AXIS_ERROR_KEY: int = int(gtsam.symbol("s", 0))
 
 
 # --- sensor noise from the datasheet suite -------------------------------------------------
@@ -290,6 +295,16 @@ class FactorGraphConfig:
     hard_iron_sigma_t : float
         Its prior 1-sigma (T): the sonde's platform hard iron (assumed 1 uT; the HMC5883L
         datasheet gives no offset).
+    estimate_mag_axis_error : bool
+        Without ground calibration, estimate the magnetometer's scale-factor and
+        misalignment errors as a flight-constant 3 x 3 matrix (prior: the datasheet
+        sigmas) instead of folding them into white noise per keyframe (they are
+        body-fixed, so white noise lets many keyframes average them away). Off by default:
+        measured on 900 s flights it helps the fixed-lag smoother with tactical gyros
+        (mean layer error 14.1 -> 4.1 m/s) but hurts it with the paper's parts (127 ->
+        159 m/s) and hurts the batch solve in both (30.7 -> 71.9, 35 -> 81 m/s): the
+        chunked initialisation holds it at its pre-launch value, where a static sonde
+        cannot separate it from attitude (open work, README).
     estimate_field_error : bool
         Add the constant error of the model field as a variable.
     field_model_sigma_t : float
@@ -393,9 +408,11 @@ class FactorGraphConfig:
     wind_prior: bool = False
     wind_prior_sigma_mps: float = 10.0
     wind_prior_tau_s: float = 600.0
-    measurements: tuple[str, ...] = ("baro", "mag", "gnss_velocity", "gnss_position")
+    measurements: tuple[str, ...] = ("baro", "mag", "gnss_velocity", "gnss_position",
+                                     "tracking")
     estimate_hard_iron: bool = True
     hard_iron_sigma_t: float = 1e-6
+    estimate_mag_axis_error: bool = False
     estimate_field_error: bool = True
     field_model_sigma_t: float = 150e-9
     mag_disturbance_t: float = 100e-9
@@ -721,11 +738,27 @@ def mean_magnetometer(frame: TelemetryFrame, average: bool) -> tuple[FloatArray,
     return acc_m / k, acc_M / k, k
 
 
+def _estimates_mag_axis_error(cfg: FactorGraphConfig) -> bool:
+    return (cfg.estimate_mag_axis_error and cfg.calibration == "none"
+            and "mag" in cfg.measurements)
+
+
+def mag_axis_error_sigmas(cfg: FactorGraphConfig) -> FloatArray:
+    """Prior 1-sigma of the Vector9 ``S`` (row-major): the magnetometer datasheet's
+    scale-factor sigma on the diagonal, its misalignment sigma (rad) off it."""
+    mag = cfg.suite().mag
+    sig = np.full((3, 3), max(mag.misalignment_sigma_rad, 1e-6))
+    np.fill_diagonal(sig, max(mag.scale_factor_sigma, 1e-6))
+    return sig.reshape(9)
+
+
 @register_measurement("mag")
 def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     cfg, noise, kf = ctx.config, ctx.noise, ctx.keyframe
     m_b, M, n = mean_magnetometer(ctx.frame, cfg.mag_average_samples)
-    sigma = math.sqrt(noise.mag_sample_sigma_t**2 / n + noise.mag_axis_error_t**2
+    ax = MAG_AXIS_ERROR_KEY if _estimates_mag_axis_error(cfg) else None
+    axis_white = 0.0 if ax is not None else noise.mag_axis_error_t
+    sigma = math.sqrt(noise.mag_sample_sigma_t**2 / n + axis_white**2
                       + cfg.mag_disturbance_t**2)
     hi = HARD_IRON_KEY if cfg.estimate_hard_iron else None
     fe = FIELD_ERROR_KEY if cfg.estimate_field_error else None
@@ -734,7 +767,7 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     def make(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
         return fac.make_magnetometer_factor(key, m_b, field_.b_t(p_t), sigma * scale,
                                             hard_iron_key=hi, M_hi=M, field_error_key=fe,
-                                            robust=robust)
+                                            robust=robust, axis_error_key=ax)
 
     s = ctx.scale("mag")
     return [MeasurementRecord("mag", kf.index, make(s, ctx.p_t_est), np.full(3, sigma), make, s)]
@@ -767,6 +800,29 @@ def _gnss_position_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     f = gtsam.GPSFactor(ctx.keyframe.x, p_t, gtsam.noiseModel.Gaussian.Covariance(cov))
     sig = np.sqrt(np.diag(cov))
     return [MeasurementRecord("gnss_position", ctx.keyframe.index, f, sig)]
+
+
+@register_measurement("tracking")
+def _tracking_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
+    """Radio-theodolite angles (and radar range) from the station at the launch site.
+
+    The range that scales the angle noise: the measured one; else the pressure height
+    above the station over ``sin(el)`` (el >= 5 deg, where that is well conditioned);
+    else the distance of the predicted position (:func:`fac.make_tracking_factor`).
+    """
+    tr = ctx.frame.tracking
+    if tr is None:
+        return []
+    az, el = math.radians(tr.az_deg), math.radians(tr.el_deg)
+    z_m = ctx.h_meas_m - ctx.origin.h0_m
+    if el >= math.radians(5.0) and z_m > 0.0:
+        r_est = z_m / math.sin(el)
+    else:
+        r_est = float(np.linalg.norm(ctx.p_t_est))
+    f, U, sig = fac.make_tracking_factor(
+        ctx.keyframe.x, az, el, math.radians(tr.sigma_angle_deg), r_est, tr.range_m,
+        tr.sigma_range_m, ctx.config.robust_kernel)
+    return [MeasurementRecord("tracking", ctx.keyframe.index, f, sig, project=lambda _f: U)]
 
 
 # --- the builder ---------------------------------------------------------------------------
@@ -927,6 +983,8 @@ class GraphBuilder:
             keys.append(HARD_IRON_KEY)
         if self.cfg.estimate_field_error and "mag" in self.cfg.measurements:
             keys.append(FIELD_ERROR_KEY)
+        if _estimates_mag_axis_error(self.cfg):
+            keys.append(MAG_AXIS_ERROR_KEY)
         return keys
 
     def make_imu_params(self, g_t: FloatArray) -> gtsam.PreintegrationCombinedParams:
@@ -1039,10 +1097,14 @@ class GraphBuilder:
                 kf.b, bias_init, gtsam.noiseModel.Diagonal.Sigmas(
                     np.concatenate([np.full(3, 1e3), zr]))))
         for key in self.global_keys():
-            sig = cfg.hard_iron_sigma_t if key == HARD_IRON_KEY else cfg.field_model_sigma_t
-            inc.values.insert(key, np.zeros(3))
-            inc.factors.add(gtsam.PriorFactorVector(key, np.zeros(3),
-                                                    gtsam.noiseModel.Isotropic.Sigma(3, sig)))
+            if key == MAG_AXIS_ERROR_KEY:
+                sigs = mag_axis_error_sigmas(cfg)
+            else:
+                sigs = np.full(3, cfg.hard_iron_sigma_t if key == HARD_IRON_KEY
+                               else cfg.field_model_sigma_t)
+            inc.values.insert(key, np.zeros(len(sigs)))
+            inc.factors.add(gtsam.PriorFactorVector(key, np.zeros(len(sigs)),
+                                                    gtsam.noiseModel.Diagonal.Sigmas(sigs)))
         self._nav = gtsam.NavState(pose, np.zeros(3))
         self._bias = bias_init
         self._start_interval()

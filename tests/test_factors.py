@@ -198,6 +198,42 @@ def test_linearised_pressure_height_factor_robust_kernel() -> None:
     assert lin.error(v) == pytest.approx(1.345 * abs(r) - 1.345**2 / 2.0, rel=1e-9)
 
 
+def _whitened(f: gtsam.NoiseModelFactor, p_t: np.ndarray) -> float:
+    v = gtsam.Values()
+    v.insert(7, gtsam.Pose3(gtsam.Rot3.Ypr(0.4, 0.1, -0.2), p_t))
+    return math.sqrt(2.0 * f.error(v))
+
+
+def test_tracking_factor_geometry() -> None:
+    """A point 3 km east, 4 km north, 5 km up: azimuth atan2(3, 4) = 36.87 deg, elevation
+    45 deg, range 7071 m. On the ray the error is zero; a displacement ``delta`` across it
+    whitens to ``delta / (r sigma)`` (elevation) and ``delta / (r cos(el) sigma)``
+    (azimuth); with a radar, ``delta / sigma_r`` along it."""
+    p = np.array([3000.0, 4000.0, 5000.0])
+    r = float(np.linalg.norm(p))
+    az, el = math.atan2(3.0, 4.0), math.radians(45.0)
+    sig = math.radians(0.1)
+    f, U, sigmas = fac.make_tracking_factor(7, az, el, sig, range_est_m=r)
+    assert _whitened(f, p) == pytest.approx(0.0, abs=1e-9)
+    assert _whitened(f, 2.0 * p) == pytest.approx(0.0, abs=1e-9)  # angles carry no range
+    e_el = np.array([-math.sin(el) * 0.6, -math.sin(el) * 0.8, math.cos(el)])
+    e_az = np.array([0.8, -0.6, 0.0])
+    np.testing.assert_allclose(U, [e_az, e_el], atol=1e-12)
+    for delta in (5.0, 40.0):
+        assert _whitened(f, p + delta * e_el) == pytest.approx(delta / (r * sig), rel=1e-9)
+        assert _whitened(f, p + delta * e_az) == pytest.approx(
+            delta / (r * math.cos(el) * sig), rel=1e-9)
+    assert sigmas == pytest.approx([r * math.cos(el) * sig, r * sig])
+    fr, Ur, sr = fac.make_tracking_factor(7, az, el, sig, r, range_meas_m=r,
+                                          sigma_range_m=20.0)
+    d = p / r
+    assert _whitened(fr, p) == pytest.approx(0.0, abs=1e-9)
+    assert _whitened(fr, p + 30.0 * d) == pytest.approx(30.0 / 20.0, rel=1e-9)
+    assert Ur.shape == (3, 3) and sr[2] == 20.0
+    with pytest.raises(ValueError):
+        fac.make_tracking_factor(7, az, el, sig, r, range_meas_m=r, sigma_range_m=None)
+
+
 def test_magnetometer_factor_zero_at_truth_and_jacobians() -> None:
     rng = np.random.default_rng(11)
     b_t = np.array([-2.5e-6, 33.0e-6, -38.0e-6])
@@ -229,6 +265,44 @@ def test_magnetometer_factor_zero_at_truth_and_jacobians() -> None:
 
     for i, (key, dim) in enumerate(((1, 6), (2, 3), (3, 3))):
         Hn = _numerical_jacobian(fn, v2, key, dim, eps=1e-7 if dim == 3 else 1e-6)
+        np.testing.assert_allclose(H[i], Hn, atol=1e-12, rtol=1e-5)
+
+
+def test_magnetometer_axis_error_factor_and_jacobians() -> None:
+    """With the 3 x 3 axis-error variable S: zero at truth, numerical Jacobians."""
+    rng = np.random.default_rng(12)
+    b_t = np.array([-2.5e-6, 33.0e-6, -38.0e-6])
+    R = gtsam.Rot3.Ypr(0.7, 0.2, -0.1)
+    hi = np.array([0.4e-6, -0.2e-6, 0.3e-6])
+    db = np.array([50e-9, -80e-9, 120e-9])
+    S = rng.normal(0.0, 0.01, 9)
+    M = gtsam.Rot3.Expmap(np.array([0.0, 0.0, 0.15])).matrix()
+    m_b = (np.eye(3) + S.reshape(3, 3)) @ R.matrix().T @ (b_t + db) + M @ hi
+    f = fac.make_magnetometer_factor(1, m_b, b_t, 1e-7, hard_iron_key=2, M_hi=M,
+                                     field_error_key=3, axis_error_key=4)
+    v = gtsam.Values()
+    v.insert(1, gtsam.Pose3(R, np.array([1e3, 2e3, 3e3])))
+    v.insert(2, hi)
+    v.insert(3, db)
+    v.insert(4, S)
+    np.testing.assert_allclose(np.asarray(f.unwhitenedError(v)), 0.0, atol=1e-15)
+    v2 = gtsam.Values()
+    v2.insert(1, gtsam.Pose3(R.retract(rng.normal(0, 0.1, 3)), np.array([1e3, 2e3, 3e3])))
+    v2.insert(2, hi + rng.normal(0, 1e-6, 3))
+    v2.insert(3, db + rng.normal(0, 1e-7, 3))
+    v2.insert(4, S + rng.normal(0, 0.01, 9))
+
+    def err(t, vals, J):
+        return fac.magnetometer_error(m_b, b_t, M, True, True, t, vals, J, has_axis_error=True)
+
+    H = _analytic(f, err, v2)
+
+    def fn(vals: gtsam.Values) -> np.ndarray:
+        return np.asarray(f.unwhitenedError(vals))
+
+    for i, (key, dim, eps) in enumerate(((1, 6, 1e-6), (2, 3, 1e-7), (3, 3, 1e-7),
+                                         (4, 9, 1e-6))):
+        Hn = _numerical_jacobian(fn, v2, key, dim, eps=eps)
         np.testing.assert_allclose(H[i], Hn, atol=1e-12, rtol=1e-5)
 
 

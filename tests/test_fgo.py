@@ -416,3 +416,36 @@ def test_fixed_lag_falls_back_after_smoother_exception(synthetic, failures, kind
     # the rebuilt window carries on: winds of the keyframes after the failure still good
     late = [s for s in est.samples if s.t_ns > frames[180].t_ns]
     assert late and max(abs(s.u_mps - truth[s.t_ns][0]) for s in late) < 0.2
+
+
+def test_ground_tracking_angles_pin_the_wind() -> None:
+    """Radio-theodolite angles (0.1 deg, the simulator's CIMO-sourced noise) with the
+    pressure height fix the position, so the paper's uncalibrated parts give sub-m/s
+    layer winds (without tracking tens of m/s after 10 minutes). The published sigma
+    covers the sonde's own layer-mean velocity (what the graph estimates); the sonde's
+    departure from the air (balloon lag, swing residual) is not in it (README)."""
+    from inswind.scenarios.simulate import simulate_scenario
+
+    flight = simulate_scenario("table2_20mps_180", 2, sensor_preset="paper",
+                               calibration="none", imu_thermostat=True, duration_s=600,
+                               tracking=True)
+    t = np.array([s.t_ns for s in flight.truth])
+    w = np.array([s.wind_n_mps for s in flight.truth])
+    v = np.array([s.v_n_mps for s in flight.truth])[:, :2]
+    errs = {}
+    for meas in (("baro", "mag", "tracking"), ("baro", "mag")):
+        est = FactorGraphEstimator(FactorGraphConfig(sensor_suite="paper", calibration="none",
+                                                     mode="batch", measurements=meas))
+        for f in flight.frames:
+            est.push(f)
+        prof = est.finish()
+        e_w, nees_v = [], []
+        for lw in prof.layers:
+            m = (t >= lw.t_start_ns) & (t <= lw.t_end_ns)
+            e_w.append(np.hypot(lw.u_mps - w[m, 0].mean(), lw.v_mps - w[m, 1].mean()))
+            du, dv = lw.u_mps - v[m, 0].mean(), lw.v_mps - v[m, 1].mean()
+            nees_v.append((du / lw.sigma_u_mps) ** 2 + (dv / lw.sigma_v_mps) ** 2)
+        errs[len(meas)] = (float(np.mean(e_w)), float(np.mean(np.array(nees_v) < 5.991)))
+    assert errs[3][0] < 1.0, errs
+    assert errs[2][0] > 5.0, errs
+    assert errs[3][1] >= 0.9, errs

@@ -38,7 +38,7 @@ def test_frames_follow_the_contract():
     flight = simulate_scenario("table2_20mps_180", 2, **SHORT, gnss=True, tracking=True,
                                radar=True, gnss_jam=((100.0, 200.0),))
     frames = flight.frames
-    assert len(frames) == int(120 + 300) - 1 or len(frames) == 420 - 1 or len(frames) >= 419
+    assert len(frames) == 120 + 300  # one frame closing each second of ground + ascent
     for f in frames:
         assert decode_frame(encode_frame(f)) == f      # every frame passes validation
     t = np.array([f.t_ns for f in frames])
