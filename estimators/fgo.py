@@ -963,14 +963,20 @@ class _Batch:
 
     def _initialise_best(self) -> tuple[gtsam.Values, dict[int, FloatArray]]:
         """:meth:`_initialise` with ``batch_chunk_scaling``; ``"best"`` runs it with
-        identity and with Marquardt damping from the same state and keeps the one of lower
-        :meth:`nominal_error` (measured: identity wins on navigation-grade and noise-free
-        flights, Marquardt on uncalibrated MEMS, ``benchmarks/fgo_scaling.py``)."""
+        identity damping and, if any chunk stalled (hit ``batch_chunk_iterations``
+        unconverged), again with Marquardt damping from the same state, keeping the one of
+        lower :meth:`nominal_error` (measured: no chunk stalls on a navigation-grade hour,
+        46 of 61 do with the paper's uncalibrated parts, where Marquardt wins;
+        ``benchmarks/fgo_scaling.py``)."""
         mode = self.cfg.batch_chunk_scaling
         if mode != "best":
             return self._initialise(mode)
         start = self._state()
         est_i, p_i = self._initialise("identity")
+        if not self.stats.get("batch_init_stalled_chunks"):
+            # every chunk converged: no weakly observed direction was left frozen
+            self.stats["batch_init_scaling"] = "identity"
+            return est_i, p_i
         err_i = self.nominal_error(est_i)
         after_i = self._state()
         stats_i = dict(self.stats)
@@ -1012,6 +1018,7 @@ class _Batch:
         done = -1
         n_chunks = 0
         it_total = 0
+        stalled = 0
         overlap = max(0, self.cfg.batch_chunk_overlap)
         while done < n - 1:
             end = min(n - 1, done + chunk)
@@ -1024,6 +1031,7 @@ class _Batch:
                 g, vals, self.cfg.batch_chunk_iterations, rel_tol=1e-4,
                 scaling=scaling)
             it_total += int(info["iterations"])
+            stalled += int(not info["converged"])
             est.update(sol)
             for k in range(done + 1, end + 1):
                 for j in by_kf.get(k, ()):
@@ -1033,6 +1041,7 @@ class _Batch:
             done = end
             n_chunks += 1
         self.stats["batch_init_chunks"] = n_chunks
+        self.stats["batch_init_stalled_chunks"] = stalled
         self.stats["batch_init_lm_iterations"] = it_total
         p_eval = {kf.index: np.asarray(est.atPose3(kf.x).translation()) for kf in self.kfs}
         return est, p_eval
