@@ -963,20 +963,17 @@ class _Batch:
 
     def _initialise_best(self) -> tuple[gtsam.Values, dict[int, FloatArray]]:
         """:meth:`_initialise` with ``batch_chunk_scaling``; ``"best"`` runs it with
-        identity damping and, if any chunk stalled (hit ``batch_chunk_iterations``
-        unconverged), again with Marquardt damping from the same state, keeping the one of
-        lower :meth:`nominal_error` (measured: no chunk stalls on a navigation-grade hour,
-        46 of 61 do with the paper's uncalibrated parts, where Marquardt wins;
-        ``benchmarks/fgo_scaling.py``)."""
+        identity and with Marquardt damping from the same state and keeps the one of lower
+        :meth:`nominal_error` (measured: identity wins on navigation-grade and noise-free
+        flights, Marquardt on uncalibrated paper/consumer/tactical parts,
+        ``benchmarks/fgo_scaling.py``, README). Running Marquardt only when an identity
+        chunk stalled was tried: no chunk stalls with tactical gyros either, yet Marquardt
+        is far better there (11.6 vs 229 m/s mean error), so both always run."""
         mode = self.cfg.batch_chunk_scaling
         if mode != "best":
             return self._initialise(mode)
         start = self._state()
         est_i, p_i = self._initialise("identity")
-        if not self.stats.get("batch_init_stalled_chunks"):
-            # every chunk converged: no weakly observed direction was left frozen
-            self.stats["batch_init_scaling"] = "identity"
-            return est_i, p_i
         err_i = self.nominal_error(est_i)
         after_i = self._state()
         stats_i = dict(self.stats)

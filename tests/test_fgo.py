@@ -161,10 +161,9 @@ def test_fixed_lag_agrees_with_batch(synthetic_runs) -> None:
 
 
 def test_batch_initialisation_is_chosen_by_nominal_objective(synthetic) -> None:
-    """``batch_chunk_scaling="best"``: identity damping first; only if a chunk stalls
-    (forced here with one iteration per chunk) also Marquardt's, keeping the lower
-    objective at nominal sigmas. With no robust kernel and no adaptive scaling that
-    objective is the graph's own error (every factor at its nominal sigma, x^2 / 2)."""
+    """``batch_chunk_scaling="best"``: identity and Marquardt damping, the lower objective
+    at nominal sigmas kept. With no robust kernel and no adaptive scaling that objective
+    is the graph's own error (every factor at its nominal sigma, x^2 / 2)."""
     frames, _, _ = synthetic
     for iters in (8, 1):
         est = FactorGraphEstimator(FactorGraphConfig(
@@ -173,14 +172,12 @@ def test_batch_initialisation_is_chosen_by_nominal_objective(synthetic) -> None:
         for f in frames:
             est.push(f)
         d = est.finish().diagnostics
-        if iters == 8:  # the noise-free flight: every chunk converges, identity is kept
+        err_i = float(d["batch_init_nominal_error_identity"])
+        err_m = float(d["batch_init_nominal_error_marquardt"])
+        assert d["batch_init_scaling"] == ("identity" if err_i <= err_m else "marquardt")
+        if iters == 8:  # the noise-free flight: identity converges, Marquardt does not
             assert d["batch_init_stalled_chunks"] == 0
             assert d["batch_init_scaling"] == "identity"
-            assert "batch_init_nominal_error_marquardt" not in d
-        else:
-            err_i = float(d["batch_init_nominal_error_identity"])
-            err_m = float(d["batch_init_nominal_error_marquardt"])
-            assert d["batch_init_scaling"] == ("identity" if err_i <= err_m else "marquardt")
         engine = est._engine
         result = engine.result
         assert engine.nominal_error(result) == pytest.approx(engine.graph.error(result),
