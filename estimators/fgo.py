@@ -494,7 +494,7 @@ class _FixedLag:
         for ch in {chr(gtsam.Symbol(k).chr()) for k in self.b.global_keys()} | {"h", "f", "s"}:
             thr.insert((ch, np.full(9 if ch == "s" else 3, c.relinearize_threshold)))
         p.setRelinearizeThreshold(thr)
-        p.relinearizeSkip = 1
+        p.relinearizeSkip = self.cfg.relinearize_skip
         p.findUnusedFactorSlots = True
         return p
 

@@ -350,6 +350,12 @@ class FactorGraphConfig:
     relinearize_threshold : float
         ISAM2 relinearisation threshold (fixed-lag) of the rotation (rad), the biases
         (m/s^2, rad/s) and the magnetic globals.
+    relinearize_skip : int
+        ISAM2 checks for relinearisation every this many updates (GTSAM's default 10).
+        Measured on a 2-hour paper-parts flight: with 1 the update cost grew from 1.5 to
+        6.5 ms median after the first hour (large corrections relinearise the window at
+        every update); with 10 it stays at 1.5 ms; winds: navigation-grade hour 2.9 ->
+        2.7 m/s, tactical 900 s unchanged, paper parts 900 s 127 -> 147 m/s mean error.
     relinearize_position_m, relinearize_velocity_mps : float
         ISAM2 relinearisation thresholds of position and velocity. The graph is linear in
         them but for the rotation: the preintegrated IMU residuals are
@@ -435,6 +441,7 @@ class FactorGraphConfig:
     launch: LaunchConfig = field(default_factory=LaunchConfig)
     covariance_keys_per_layer: int = 5
     relinearize_threshold: float = 0.05
+    relinearize_skip: int = 10
     relinearize_position_m: float = 1000.0
     relinearize_velocity_mps: float = 100.0
     batch_max_iterations: int = 30
