@@ -330,7 +330,8 @@ class FactorGraphEstimator:
     Attributes
     ----------
     samples : list of WindSample
-        Final per-keyframe winds after launch (grows with the flight: ~100 B per second).
+        Final per-keyframe winds after launch, when ``config.keep_samples`` (grows with the
+        flight: ~180 B per keyframe; the service does not keep them).
     diagnostics : dict
         Counters and timings (see :meth:`snapshot`).
     """
@@ -405,7 +406,7 @@ class FactorGraphEstimator:
         origin = self.builder.origin
         rows, lat, lon, h = _n_rows(origin, np.asarray(pose.translation()))
         uv = rows @ vel
-        if record:
+        if record and self.cfg.keep_samples:
             w = float((_C_tn(origin, lat, lon).T @ vel)[2])
             self.samples.append(WindSample(kf.t_ns, kf.z_geop_m, kf.p_pa, float(uv[0]),
                                            float(uv[1]), w, lat, lon, h))
@@ -477,7 +478,7 @@ class _FixedLag:
         self.window: deque[_WindowEntry] = deque()
         self.buffer: deque[tuple[float, GraphIncrement]] = deque()
         self.estimate: gtsam.Values | None = None
-        self.times: list[float] = []
+        self.times: deque[float] = deque(maxlen=3600)  # update costs of the last hour
         self.fallbacks = 0
         self.last_error = ""
         self._phase_s: float | None = None

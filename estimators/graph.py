@@ -344,6 +344,10 @@ class FactorGraphConfig:
         Prior on the first attitude from level alignment and compass.
     initial_velocity_sigma_mps : float
         Prior on the first velocity.
+    keep_samples : bool
+        Keep every final per-keyframe wind in ``FactorGraphEstimator.samples`` (tests,
+        plots); the registry (replay, evaluation, service) turns it off so that memory
+        stays flat over a long flight (~180 B per keyframe otherwise).
     layer, launch : LayerConfig, LaunchConfig
     covariance_keys_per_layer : int
         Velocity keys spread through a layer for its mean covariance.
@@ -437,6 +441,7 @@ class FactorGraphConfig:
     initial_tilt_sigma_rad: float = 0.05
     initial_heading_sigma_rad: float = 0.5
     initial_velocity_sigma_mps: float = 0.5
+    keep_samples: bool = True
     layer: LayerConfig = field(default_factory=LayerConfig)
     launch: LaunchConfig = field(default_factory=LaunchConfig)
     covariance_keys_per_layer: int = 5

@@ -46,7 +46,7 @@ def make_estimator(name: str, frame: TelemetryFrame,
 
         return FactorGraphEstimator(FactorGraphConfig(
             sensor_suite=options.sensor_preset, calibration=options.calibration,
-            mode=options.fgo_mode, wind_prior=options.wind_prior))
+            mode=options.fgo_mode, wind_prior=options.wind_prior, keep_samples=False))
     raise UnknownEstimatorError(f"unknown estimator {name!r}; known: {', '.join(ESTIMATOR_NAMES)}")
 
 
