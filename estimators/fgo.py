@@ -232,7 +232,8 @@ def solve_levenberg_marquardt(
                 continue
             new = values.retract(delta)
             new_err = graph.error(new)
-            dv = max((float(np.abs(delta.at(k)).max()) for k in v_keys), default=0.0)
+            dv = (max((float(np.abs(delta.at(k)).max()) for k in v_keys), default=0.0)
+                  if velocity_tol_mps is not None or log is not None else math.inf)
             if log is not None:
                 log.append((it, lam, new_err, dv))
             if math.isfinite(new_err) and new_err < err:
@@ -492,8 +493,8 @@ class _FixedLag:
                                   + [c.relinearize_position_m] * 3)))  # Pose3: [rot, pos]
         thr.insert(("v", np.full(3, c.relinearize_velocity_mps)))
         thr.insert(("b", np.full(6, c.relinearize_threshold)))
-        for ch in {chr(gtsam.Symbol(k).chr()) for k in self.b.global_keys()} | {"h", "f", "s"}:
-            thr.insert((ch, np.full(9 if ch == "s" else 3, c.relinearize_threshold)))
+        for ch, n in (("h", 3), ("f", 3), ("s", 9)):  # the flight constants (graph.py)
+            thr.insert((ch, np.full(n, c.relinearize_threshold)))
         p.setRelinearizeThreshold(thr)
         p.relinearizeSkip = self.cfg.relinearize_skip
         p.findUnusedFactorSlots = True

@@ -1,0 +1,80 @@
+"""One factor-graph run against truth on a named case: the figures quoted in README.
+
+    .venv/bin/python benchmarks/fgo_cases.py short                 # fixed-lag (live)
+    .venv/bin/python benchmarks/fgo_cases.py nav --mode batch
+    .venv/bin/python benchmarks/fgo_cases.py shorttrk --set relinearize_skip=1
+
+Prints the per-keyframe push cost and the layer-wind errors against the air (mean and
+max vector error, median NEES, 95 % coverage), and the same against the sonde's own
+layer-mean velocity. ``--set KEY=VALUE`` overrides a ``FactorGraphConfig`` field (JSON
+value).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.scenarios.simulate import simulate_scenario
+
+_T2 = {"scenario": "table2_20mps_180", "seed": 2, "sensor_preset": "paper",
+       "calibration": "none", "imu_thermostat": True, "duration_s": 900}
+CASES: dict[str, dict[str, object]] = {
+    "short": _T2,                                            # paper parts, 900 s
+    "shorttrk": {**_T2, "tracking": True},                   # ... with theodolite angles
+    "nav": {"scenario": "table2_30mps_090", "seed": 1, "sensor_preset": "navigation",
+            "calibration": "none"},                          # navigation grade, 1 h
+    "tac": {"scenario": "table2_30mps_090", "seed": 1, "sensor_preset": "tactical",
+            "calibration": "none", "duration_s": 900},
+    "taccal": {"scenario": "table2_30mps_090", "seed": 1, "sensor_preset": "tactical",
+               "calibration": "ground_calibrated", "duration_s": 900},
+}
+
+
+def _scores(err: list[float], nees: list[float]) -> str:
+    e, n = np.array(err), np.array(nees)
+    return (f"mean {e.mean():.2f} max {e.max():.1f} m/s, median NEES {np.median(n):.2f}, "
+            f"coverage {np.mean(n < 5.991):.2f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("case", choices=sorted(CASES))
+    ap.add_argument("--mode", choices=["fixed_lag", "batch"], default="fixed_lag")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    a = ap.parse_args()
+    spec = dict(CASES[a.case])
+    scenario, seed = str(spec.pop("scenario")), int(spec.pop("seed"))  # type: ignore[call-overload]
+    flight = simulate_scenario(scenario, seed, **spec)
+    over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.set)}
+    est = FactorGraphEstimator(FactorGraphConfig(
+        sensor_suite=str(spec["sensor_preset"]), calibration=spec["calibration"],  # type: ignore[arg-type]
+        mode=a.mode, **over))
+    ms = []
+    for frame in flight.frames:
+        t = time.perf_counter()
+        est.push(frame)
+        ms.append((time.perf_counter() - t) * 1e3)
+    prof = est.finish()
+    t_ns = np.array([s.t_ns for s in flight.truth])
+    w = np.array([s.wind_n_mps for s in flight.truth])
+    v = np.array([s.v_n_mps for s in flight.truth])[:, :2]
+    out: dict[str, tuple[list[float], list[float]]] = {"air": ([], []), "sonde": ([], [])}
+    for lw in prof.layers:
+        m = (t_ns >= lw.t_start_ns) & (t_ns <= lw.t_end_ns)
+        for name, ref in (("air", w), ("sonde", v)):
+            du, dv = lw.u_mps - ref[m, 0].mean(), lw.v_mps - ref[m, 1].mean()
+            out[name][0].append(float(np.hypot(du, dv)))
+            out[name][1].append((du / lw.sigma_u_mps) ** 2 + (dv / lw.sigma_v_mps) ** 2)
+    pm = np.array(ms[300:])
+    print(f"{a.case} ({a.mode}) {over or ''}: push median {np.median(pm):.2f} ms, p99 "
+          f"{np.percentile(pm, 99):.2f} ms | vs air: {_scores(*out['air'])} | vs sonde "
+          f"velocity: {_scores(*out['sonde'])}")
+
+
+if __name__ == "__main__":
+    main()
