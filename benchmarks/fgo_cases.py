@@ -24,6 +24,8 @@ from inswind.scenarios.simulate import simulate_scenario
 _T2 = {"scenario": "table2_20mps_180", "seed": 2, "sensor_preset": "paper",
        "calibration": "none", "imu_thermostat": True, "duration_s": 900}
 CASES: dict[str, dict[str, object]] = {
+    "paper": {"scenario": "table2_30mps_090", "seed": 1, "sensor_preset": "paper",
+              "calibration": "none"},                        # paper parts, 1 h (out/t2.mcap)
     "short": _T2,                                            # paper parts, 900 s
     "shorttrk": {**_T2, "tracking": True},                   # ... with theodolite angles
     "nav": {"scenario": "table2_30mps_090", "seed": 1, "sensor_preset": "navigation",
@@ -71,6 +73,12 @@ def main() -> None:
             out[name][0].append(float(np.hypot(du, dv)))
             out[name][1].append((du / lw.sigma_u_mps) ** 2 + (dv / lw.sigma_v_mps) ** 2)
     pm = np.array(ms[300:])
+    if a.mode == "batch":
+        d = prof.diagnostics
+        shown = ("_s", "iterations", "trials", "scaling", "fallbacks")
+        print("batch: " + ", ".join(
+            f"{k[6:]} {d[k]:.2f}" if isinstance(d[k], float) else f"{k[6:]} {d[k]}"
+            for k in sorted(d) if k.startswith("batch_") and any(w in k for w in shown)))
     print(f"{a.case} ({a.mode}) {over or ''}: push median {np.median(pm):.2f} ms, p99 "
           f"{np.percentile(pm, 99):.2f} ms | vs air: {_scores(*out['air'])} | vs sonde "
           f"velocity: {_scores(*out['sonde'])}")

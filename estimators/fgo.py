@@ -154,6 +154,7 @@ def solve_levenberg_marquardt(
     velocity_tol_mps: float | None = None,
     scaling: Literal["marquardt", "identity"] = "identity",
     log: list[tuple[int, float, float, float]] | None = None,
+    linear_solver: Literal["cholesky", "qr"] = "cholesky",
 ) -> tuple[gtsam.Values, dict[str, float]]:
     """Levenberg-Marquardt driven from Python (see the module docstring for why).
 
@@ -175,8 +176,16 @@ def solve_levenberg_marquardt(
     when an accepted step at the damping floor (a step that damping did not shorten)
     moves no velocity variable by more than that (m/s, any axis).
 
+    ``linear_solver="cholesky"`` solves each damped step by multifrontal Cholesky
+    (gtsam's default ``EliminatePreferCholesky``) and falls back to QR for that step when
+    Cholesky reports an indeterminate system; ``"qr"`` always uses QR. The damping rows
+    make every step's system positive definite, and measured on the paper-part hour the
+    Cholesky steps equal the QR steps to 6e-8 m / 3e-9 m/s at ``lambda = 1e-3`` (3.5e-5
+    m/s at ``1e-7``) in 150 instead of 220 ms. Undamped (the marginals), Cholesky fails
+    on these graphs: :class:`QrMarginals` stays QR.
+
     Returns the solution and ``{"iterations", "trials", "error0", "error", "converged",
-    "time_s"}``.
+    "time_s", "qr_fallbacks"}``.
     """
     t0 = time.perf_counter()
     err = graph.error(values)
@@ -207,6 +216,7 @@ def solve_levenberg_marquardt(
     lam = lambda_initial
     it = 0
     trials = 0
+    qr_fallbacks = 0
     for it in range(1, max_iterations + 1):
         lin = graph.linearize(values)
         if ordering is None:
@@ -224,8 +234,16 @@ def solve_levenberg_marquardt(
         while lam <= 1e8:
             trials += 1
             try:
-                delta = damped(lin, lam).eliminateMultifrontal(
-                    ordering, gtsam.EliminateQR).optimize()
+                system = damped(lin, lam)
+                if linear_solver == "cholesky":
+                    try:
+                        delta = system.eliminateMultifrontal(ordering).optimize()
+                    except RuntimeError:  # indeterminate for Cholesky: this step by QR
+                        qr_fallbacks += 1
+                        delta = system.eliminateMultifrontal(
+                            ordering, gtsam.EliminateQR).optimize()
+                else:
+                    delta = system.eliminateMultifrontal(ordering, gtsam.EliminateQR).optimize()
             except RuntimeError:
                 lam *= 10.0
                 failed = True
@@ -252,7 +270,7 @@ def solve_levenberg_marquardt(
             break
     return values, {"iterations": float(it), "trials": float(trials), "error0": float(err0),
                     "error": float(err), "converged": float(done or not accepted),
-                    "time_s": time.perf_counter() - t0}
+                    "time_s": time.perf_counter() - t0, "qr_fallbacks": float(qr_fallbacks)}
 
 
 class QrMarginals:
@@ -721,6 +739,21 @@ def _copy_value(dst: gtsam.Values, src: gtsam.Values, key: int) -> None:
 
 
 # --- replay: whole-flight batch -----------------------------------------------------------------
+@dataclass
+class _InitRun:
+    """One chunked initialisation in progress (:meth:`_Batch._advance`)."""
+
+    scaling: Literal["identity", "marquardt"]
+    est: gtsam.Values
+    by_hi: dict[int, list[int]]   # factor indices by their last keyframe (-1: none)
+    by_kf: dict[int, list[int]]   # record indices by keyframe
+    done: int = -1                # last keyframe initialised
+    chunks: int = 0
+    iterations: int = 0
+    fallbacks: int = 0
+    stalled: int = 0
+
+
 class _Batch:
     """Batch engine: buffers the whole graph, solves it in :meth:`finish`."""
 
@@ -776,14 +809,22 @@ class _Batch:
         # costs no separate convergence tail)
         iters = trials = refreshes = 0
 
+        scaling = self.cfg.batch_scaling
+        if scaling == "follow":
+            chosen = self.stats.get("batch_init_scaling", self.cfg.batch_chunk_scaling)
+            scaling = "marquardt" if chosen == "marquardt" else "identity"
+        self.stats["batch_scaling"] = scaling
+
         def solve(est_: gtsam.Values, n: int) -> gtsam.Values:
             nonlocal iters, trials
             out, info_ = solve_levenberg_marquardt(
                 self.graph, est_, n, ordering=ordering,
                 velocity_tol_mps=self.cfg.batch_velocity_tol_mps,
-                scaling=self.cfg.batch_scaling)
+                scaling=scaling)
             iters += int(info_["iterations"])
             trials += int(info_["trials"])
+            self.stats["batch_qr_fallbacks"] = int(self.stats.get("batch_qr_fallbacks") or 0
+                                                   ) + int(info_["qr_fallbacks"])
             self.stats["batch_error"] = info_["error"]
             return out
 
@@ -951,7 +992,8 @@ class _Batch:
         """
         k = 1.345
         total = float(self.graph.error(est))
-        for _, r in self.records:
+        records = [r for _, r in self.records]
+        for r in records:
             x = float(np.linalg.norm(r.whitened_residual(est)))
             if self.cfg.robust_kernel == "huber" and r.kind in ("baro", "mag") and x > k:
                 rho = k * x - 0.5 * k * k
@@ -964,86 +1006,98 @@ class _Batch:
         return total
 
     def _initialise_best(self) -> tuple[gtsam.Values, dict[int, FloatArray]]:
-        """:meth:`_initialise` with ``batch_chunk_scaling``; ``"best"`` runs it with
+        """The chunked initialisation with ``batch_chunk_scaling``; ``"best"`` runs it with
         identity and with Marquardt damping from the same state and keeps the one of lower
         :meth:`nominal_error` (measured: identity wins on navigation-grade and noise-free
         flights, Marquardt on uncalibrated paper/consumer/tactical parts,
-        ``benchmarks/fgo_scaling.py``, README). Running Marquardt only when an identity
-        chunk stalled was tried: no chunk stalls with tactical gyros either, yet Marquardt
-        is far better there (11.6 vs 229 m/s mean error), so both always run."""
+        ``benchmarks/fgo_scaling.py``, README). Two cheaper choices were tried and lost:
+        running Marquardt only when an identity chunk stalled (no chunk stalls with
+        tactical gyros either, yet Marquardt is far better there: 11.6 vs 229 m/s mean
+        error), and comparing the two after the first 900 s of flight only (on the paper
+        hour, table2_30mps_090 seed 1, the objectives are 4882 identity vs 4902 Marquardt
+        at 900 s but 76846 vs 18794 over the hour: identity chosen, 678 instead of
+        61 m/s). Both always run over the whole flight."""
         mode = self.cfg.batch_chunk_scaling
         if mode != "best":
-            return self._initialise(mode)
+            run = self._start(mode)
+            self._advance(run)
+            return self._finish_run(run)
         start = self._state()
-        est_i, p_i = self._initialise("identity")
-        err_i = self.nominal_error(est_i)
+        run_i = self._start("identity")
+        self._advance(run_i)
+        err_i = self.nominal_error(run_i.est)
         after_i = self._state()
-        stats_i = dict(self.stats)
         self._set_state(start)
-        est_m, p_m = self._initialise("marquardt")
-        err_m = self.nominal_error(est_m)
+        run_m = self._start("marquardt")
+        self._advance(run_m)
+        err_m = self.nominal_error(run_m.est)
         self.stats["batch_init_nominal_error_identity"] = err_i
         self.stats["batch_init_nominal_error_marquardt"] = err_m
         if err_m < err_i:
-            self.stats["batch_init_scaling"] = "marquardt"
-            return est_m, p_m
-        self._set_state(after_i)
-        self.stats.update({k: v for k, v in stats_i.items() if k.startswith("batch_init_")
-                           and k not in ("batch_init_nominal_error_identity",
-                                         "batch_init_nominal_error_marquardt")})
-        self.stats["batch_init_scaling"] = "identity"
-        return est_i, p_i
+            run = run_m
+        else:
+            self._set_state(after_i)
+            run = run_i
+        self.stats["batch_init_scaling"] = run.scaling
+        return self._finish_run(run)
 
-    def _initialise(self, scaling: Literal["identity", "marquardt"]
-                    ) -> tuple[gtsam.Values, dict[int, FloatArray]]:
-        """Sequential chunked initialisation, causal like the live smoother.
-
-        Chunks of ``batch_chunk_keyframes`` are predicted from the previous chunk's
-        solution (:meth:`_repredict`), their measurement factors re-made with the model
-        field at that prediction and the adaptive scales so far, solved with the previous
-        chunk's last keyframe (and the flight constants) held by tight priors, and their
-        residuals fed to the adaptive scales. Returns the estimate and the positions at
-        which gravity and the field were evaluated.
-        """
-        est = gtsam.Values(self.values)
-        n = len(self.kfs)
-        chunk = max(5, self.cfg.batch_chunk_keyframes)
+    def _start(self, scaling: Literal["identity", "marquardt"]) -> _InitRun:
         by_hi: dict[int, list[int]] = {}
         for i, (_, hi) in enumerate(self.span):
             by_hi.setdefault(hi, []).append(i)
         by_kf: dict[int, list[int]] = {}
         for j, (_, r) in enumerate(self.records):
             by_kf.setdefault(r.keyframe, []).append(j)
-        done = -1
-        n_chunks = 0
-        it_total = 0
-        stalled = 0
+        return _InitRun(scaling=scaling, est=gtsam.Values(self.values), by_hi=by_hi,
+                        by_kf=by_kf)
+
+    def _advance(self, run: _InitRun) -> None:
+        """Sequential chunked initialisation, causal like the live smoother, to the end of
+        the flight.
+
+        Chunks of ``batch_chunk_keyframes`` are predicted from the previous chunk's
+        solution (:meth:`_repredict`), their measurement factors re-made with the model
+        field at that prediction and the adaptive scales so far, solved with the previous
+        chunk's last keyframe (and the flight constants) held by tight priors, and their
+        residuals fed to the adaptive scales.
+        """
+        n = len(self.kfs)
+        last = n - 1
+        chunk = max(5, self.cfg.batch_chunk_keyframes)
         overlap = max(0, self.cfg.batch_chunk_overlap)
-        while done < n - 1:
+        est = run.est
+        while run.done < last:
+            done = run.done
             end = min(n - 1, done + chunk)
             a = max(0, done - overlap)
             if done >= 0:
                 self._repredict(est, done + 1, end)
-            self._remake(est, done + 1, end, by_kf)
-            g, vals = self._subgraph(a, end, est, by_hi)
+            self._remake(est, done + 1, end, run.by_kf)
+            g, vals = self._subgraph(a, end, est, run.by_hi)
             sol, info = solve_levenberg_marquardt(
                 g, vals, self.cfg.batch_chunk_iterations, rel_tol=1e-4,
-                scaling=scaling)
-            it_total += int(info["iterations"])
-            stalled += int(not info["converged"])
+                scaling=run.scaling)
+            run.iterations += int(info["iterations"])
+            run.fallbacks += int(info["qr_fallbacks"])
+            run.stalled += int(not info["converged"])
             est.update(sol)
             for k in range(done + 1, end + 1):
-                for j in by_kf.get(k, ()):
+                for j in run.by_kf.get(k, ()):
                     r = self.records[j][1]
                     if r.kind in ("baro", "mag"):
                         self.b.observe_residual(r.kind, r.whitened_residual(est))
-            done = end
-            n_chunks += 1
-        self.stats["batch_init_chunks"] = n_chunks
-        self.stats["batch_init_stalled_chunks"] = stalled
-        self.stats["batch_init_lm_iterations"] = it_total
-        p_eval = {kf.index: np.asarray(est.atPose3(kf.x).translation()) for kf in self.kfs}
-        return est, p_eval
+            run.done = end
+            run.chunks += 1
+
+    def _finish_run(self, run: _InitRun) -> tuple[gtsam.Values, dict[int, FloatArray]]:
+        """The run's estimate and the positions at which gravity and the field were
+        evaluated (its counters go to the diagnostics)."""
+        self.stats["batch_init_chunks"] = run.chunks
+        self.stats["batch_init_stalled_chunks"] = run.stalled
+        self.stats["batch_init_lm_iterations"] = run.iterations
+        self.stats["batch_init_qr_fallbacks"] = run.fallbacks
+        p_eval = {kf.index: np.asarray(run.est.atPose3(kf.x).translation()) for kf in self.kfs}
+        return run.est, p_eval
 
     def _refresh(self, est: gtsam.Values) -> dict[int, FloatArray]:
         """Gravity and model field re-evaluated at the solution (adaptive scales kept)."""

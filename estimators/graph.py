@@ -384,10 +384,15 @@ class FactorGraphConfig:
         Keyframes per chunk of the batch's sequential initialisation.
     batch_chunk_iterations : int
         Levenberg-Marquardt iterations per initialisation chunk (at most).
-    batch_scaling : {"identity", "marquardt"}
+    batch_scaling : {"follow", "identity", "marquardt"}
         Levenberg-Marquardt damping of the whole-flight solve: ``lambda I`` or
         Marquardt's ``lambda diag(J^T J)`` (:func:`~inswind.estimators.fgo.
-        solve_levenberg_marquardt`).
+        solve_levenberg_marquardt`); ``follow``: the damping the initialisation chose
+        (``batch_chunk_scaling``). Measured on the paper-part hour (table2_30mps_090
+        seed 1, ``benchmarks/fgo_cases.py paper --mode batch``): after a Marquardt
+        initialisation, identity damping crawls (30 iterations, 46 trials, 17 s, still
+        moving velocities by 0.17 m/s per iteration) where Marquardt converges in 12
+        iterations (5.5 s) to the same winds (60.6 m/s mean error, coverage 0.97-0.98).
     batch_chunk_scaling : {"best", "identity", "marquardt"}
         Damping of the initialisation chunks; ``best`` initialises with both and keeps
         the one of lower objective at nominal sigmas (``_Batch.nominal_error``).
@@ -455,7 +460,7 @@ class FactorGraphConfig:
     batch_chunk_keyframes: int = 60
     batch_chunk_iterations: int = 8
     batch_velocity_tol_mps: float | None = 0.25
-    batch_scaling: Literal["marquardt", "identity"] = "identity"
+    batch_scaling: Literal["follow", "marquardt", "identity"] = "follow"
     batch_chunk_scaling: Literal["best", "marquardt", "identity"] = "best"
     batch_chunk_overlap: int = 30
 
@@ -465,6 +470,12 @@ class FactorGraphConfig:
                              f"got {self.calibration!r}")
         if self.mode not in ("fixed_lag", "batch"):
             raise ValueError(f"mode must be 'fixed_lag' or 'batch', got {self.mode!r}")
+        if self.batch_scaling not in ("follow", "marquardt", "identity"):
+            raise ValueError(f"batch_scaling must be 'follow', 'marquardt' or 'identity', "
+                             f"got {self.batch_scaling!r}")
+        if self.batch_chunk_scaling not in ("best", "marquardt", "identity"):
+            raise ValueError(f"batch_chunk_scaling must be 'best', 'marquardt' or "
+                             f"'identity', got {self.batch_chunk_scaling!r}")
         if not 0.0 < self.keyframe_rate_hz <= 1.0:
             raise ValueError("keyframe_rate_hz must be in (0, 1] (frames are 1 Hz)")
         if not self.prelaunch_keyframe_s >= 1.0:
@@ -651,44 +662,71 @@ class AdaptiveNoise:
 
 
 class FieldCache:
-    """WMM field in ``t`` cached on a 100 m grid (the field changes < ~30 nT per km).
+    """WMM field in ``t``, trilinearly interpolated between the nodes of a 1 km lattice.
 
-    ``b_t(p_t)`` evaluates :func:`inswind.models.geomagnetic.field_t` at the centre of the
-    100 m cell holding ``p_t`` (error < ~2 nT). The quantisation error is not a constant
-    offset like the model's own error, so it must stay far below the noise: with 1 km
-    cells (~15 nT) a navigation-grade noise-free flight drifted by 0.08 m/s in 8 minutes
-    through the tilt that the changing error imposed. With ``model="launch_site"`` the
-    field is the launch-site WMM vector held constant in the local-level frame at the
-    sonde, ``C_tn(p_t) b_n(origin)`` (see ``FactorGraphConfig.field_model``).
+    ``b_t(p_t)`` interpolates :func:`inswind.models.geomagnetic.field_t` evaluated at the
+    eight lattice nodes around ``p_t`` (each node evaluated once, then cached). The main
+    field is smooth on this scale: its largest second derivative is the radial one,
+    ``~12 B / r^2`` for a dipole (``B ~ r^-3``), so the interpolation error is at most
+    ``12 B / r^2 * cell^2 / 8`` ~ 0.01 nT at 1 km cells (the test checks
+    against direct evaluation). The interpolant is continuous: the previous nearest-node
+    cache (100 m cells, error up to ~2 nT, jumping at cell boundaries) had to stay that
+    fine because the quantisation error is not a constant offset like the model's own
+    error: with 1 km nearest-node cells (~15 nT) a navigation-grade noise-free flight
+    drifted by 0.08 m/s in 8 minutes through the tilt that the changing error imposed.
+    Interpolation needs ~20x fewer WMM evaluations than 100 m nearest-node cells (a
+    1-hour flight's batch made ~5000 of them at ~0.45 ms) and holds ~100x fewer entries.
+    With ``model="launch_site"`` the field is the launch-site WMM vector held constant in
+    the local-level frame at the sonde, ``C_tn(p_t) b_n(origin)`` (see
+    ``FactorGraphConfig.field_model``); it is evaluated directly (no lattice).
     """
 
-    def __init__(self, origin: fac.TangentOrigin, decimal_year: float, cell_m: float = 100.0,
+    def __init__(self, origin: fac.TangentOrigin, decimal_year: float, cell_m: float = 1000.0,
                  max_entries: int = 20000, model: str = "wmm") -> None:
         self._o = origin
         self._year = decimal_year
-        self._cell = cell_m
-        self._cache: dict[tuple[int, int, int], FloatArray] = {}
+        self._cell = float(cell_m)
+        self._nodes: dict[tuple[int, int, int], FloatArray] = {}
         self._max = max_entries
         self._model = model
         self._b_n0 = np.asarray(geomagnetic.geomagnetic_field(
             origin.lat0_rad, origin.lon0_rad, origin.h0_m, decimal_year).b_n_t, dtype=float)
 
-    def b_t(self, p_t: FloatArray) -> FloatArray:
-        key = tuple(int(round(float(c) / self._cell)) for c in p_t)
-        b = self._cache.get(key)  # type: ignore[arg-type]
+    def __len__(self) -> int:
+        """Lattice nodes held (bounded by ``max_entries``)."""
+        return len(self._nodes)
+
+    def _node(self, key: tuple[int, int, int]) -> FloatArray:
+        b = self._nodes.get(key)
         if b is None:
-            if len(self._cache) >= self._max:
-                self._cache.clear()
+            if len(self._nodes) >= self._max:
+                self._nodes.clear()
             o = self._o
             centre = np.array(key, dtype=float) * self._cell
-            if self._model == "launch_site":
-                lat, lon, _ = o.geodetic(centre)
-                b = np.asarray(earth.C_tn(lat, lon, o.lat0_rad, o.lon0_rad)) @ self._b_n0
-            else:
-                b = np.asarray(geomagnetic.field_t(centre, o.lat0_rad, o.lon0_rad, o.h0_m,
-                                                   self._year), dtype=float)
-            self._cache[key] = b  # type: ignore[index]
+            b = np.asarray(geomagnetic.field_t(centre, o.lat0_rad, o.lon0_rad, o.h0_m,
+                                               self._year), dtype=float)
+            self._nodes[key] = b
         return b
+
+    def b_t(self, p_t: FloatArray) -> FloatArray:
+        """Field (tesla, resolved in ``t``) at the tangent-frame position ``p_t`` (m)."""
+        if self._model == "launch_site":
+            lat, lon, _ = self._o.geodetic(np.asarray(p_t, dtype=float))
+            return np.asarray(earth.C_tn(lat, lon, self._o.lat0_rad, self._o.lon0_rad)
+                              ) @ self._b_n0
+        q = [float(c) / self._cell for c in p_t]
+        i0 = [math.floor(c) for c in q]
+        f = [c - i for c, i in zip(q, i0, strict=True)]
+        out = np.zeros(3)
+        for dx in (0, 1):
+            wx = f[0] if dx else 1.0 - f[0]
+            for dy in (0, 1):
+                wy = f[1] if dy else 1.0 - f[1]
+                for dz in (0, 1):
+                    w = wx * wy * (f[2] if dz else 1.0 - f[2])
+                    if w != 0.0:
+                        out += w * self._node((i0[0] + dx, i0[1] + dy, i0[2] + dz))
+        return out
 
 
 # --- built-in measurement factories --------------------------------------------------------

@@ -99,6 +99,16 @@ class LayerConfig:
         Quality thresholds on the 1-sigma of each wind component.
     descent_tolerance_m : float
         A sample this far below the highest height seen is treated as descent and dropped.
+    implausible_speed_mps : float or None
+        A layer wind faster than this has diverged: no wind on Earth blows that fast (the
+        strongest upper winds measured are ~110-120 m/s in jet cores, e.g. 118 m/s at
+        ~250 hPa over the Washington area in February 2024, the second highest in records
+        kept since the 1950s [NWS-LWX]), so its error is at least ``speed - 150`` m/s
+        whatever its covariance says. Its covariance gets ``speed^2 I`` added, which puts
+        any true wind below this speed inside the 95 % ellipse (``|error| <= 2 speed``,
+        NEES <= 4 < 5.99), and its quality is then ``unusable`` (not hidden). None: off.
+        Measured why it is needed: an uncalibrated paper-part sonde's live factor graph
+        reached ~10 km/s with a reported 1-sigma of ~20 m/s (README "Results").
     """
 
     thickness_m: float = 300.0
@@ -107,6 +117,7 @@ class LayerConfig:
     good_sigma_mps: float = 1.0
     usable_sigma_mps: float = 3.0
     descent_tolerance_m: float = 100.0
+    implausible_speed_mps: float | None = 150.0
 
     def __post_init__(self) -> None:
         if not self.thickness_m > 0.0:
@@ -117,6 +128,8 @@ class LayerConfig:
             raise ValueError("need 0 < good_sigma_mps <= usable_sigma_mps")
         if not self.descent_tolerance_m > 0.0:
             raise ValueError("descent_tolerance_m must be > 0")
+        if self.implausible_speed_mps is not None and not self.implausible_speed_mps > 0.0:
+            raise ValueError("implausible_speed_mps must be > 0 or None")
 
 
 # --- Pure helpers -----------------------------------------------------------------------
@@ -452,6 +465,9 @@ class LayerBuilder:
             P = None
         else:
             P = acc.scov / acc.n
+        limit = self._cfg.implausible_speed_mps
+        if P is not None and limit is not None and speed > limit:
+            P = P + speed * speed * np.eye(2)  # diverged: see LayerConfig
         if P is None:
             su = sv = ss = sd = None
         else:

@@ -78,6 +78,9 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from inswind import InswindError
 from inswind.models.atmosphere import geopotential_from_pressure, geopotential_to_geometric
 from inswind.models.wind import (
     ProfileWindField,
@@ -85,9 +88,6 @@ from inswind.models.wind import (
     speed_dir_from_uv,
     uv_from_speed_dir,
 )
-from numpy.typing import ArrayLike, NDArray
-
-from inswind import InswindError
 
 __all__ = [
     "KNOT_MPS",

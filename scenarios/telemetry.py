@@ -136,7 +136,7 @@ class TruthState(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     launched: bool
 
 
-class FrameRejected(InswindError):
+class FrameRejected(InswindError):  # noqa: N818 (the contract names rejections, docs/service.md)
     """A telemetry frame that does not meet the contract. ``reason`` is a short counter key."""
 
     def __init__(self, reason: str, detail: str = "") -> None:
@@ -195,7 +195,8 @@ def validate_frame(frame: TelemetryFrame) -> TelemetryFrame:
         raise FrameRejected("schema", f"imu block needs 1..{MAX_INCREMENTS} paired increments")
     if not 1 <= len(frame.mag_b_ut) <= n:
         raise FrameRejected("schema", "mag_b_ut needs 1..n samples")
-    if not (frame.station_id and frame.sonde_id) or len(frame.station_id) > 64 or len(frame.sonde_id) > 64:
+    if (not (frame.station_id and frame.sonde_id) or len(frame.station_id) > 64
+            or len(frame.sonde_id) > 64):
         raise FrameRejected("schema", "station_id and sonde_id must be 1..64 characters")
     numbers: list[Any] = [
         frame.p_pa, imu.dt_s, imu.dtheta_b_rad, imu.dv_b_mps, frame.mag_b_ut,
@@ -235,7 +236,8 @@ def validate_frame(frame: TelemetryFrame) -> TelemetryFrame:
             (-90.0 <= g.lat_deg <= 90.0 and -180.0 <= g.lon_deg <= 360.0, "gnss lat/lon"),
             (-1000.0 <= g.h_m <= 60_000.0, "gnss height"),
             (max(abs(c) for c in g.v_enu_mps) <= 300.0, "gnss speed above 300 m/s"),
-            (min(g.sigma_h_pos_m, g.sigma_v_pos_m, g.sigma_vel_mps) > 0.0, "gnss sigmas must be > 0"),
+            (min(g.sigma_h_pos_m, g.sigma_v_pos_m, g.sigma_vel_mps) > 0.0,
+             "gnss sigmas must be > 0"),
         ]
     if frame.tracking is not None:
         tr = frame.tracking

@@ -132,7 +132,8 @@ def test_streaming_equals_vectorised_with_descent_and_gaps() -> None:
     p0, t0 = float(atm.pressure_pa(100.0)), 290.0
     z_vec = atm.hypsometric_heights(p, t, p0, 100.0, temp0_k=t0)
     hh = atm.HypsometricHeight(p0, 100.0, t0)
-    z_str = np.array([hh.update(pk, None if np.isnan(tk) else tk) for pk, tk in zip(p, t)])
+    z_str = np.array([hh.update(pk, None if np.isnan(tk) else tk)
+                      for pk, tk in zip(p, t, strict=True)])
     np.testing.assert_allclose(z_vec, z_str, rtol=0, atol=1e-9)
     assert hh.z_geop_m == z_str[-1]
     # The descent brings the height back down near 10 km (T noise, p noise ~ few m).

@@ -120,3 +120,27 @@ def test_model_instance_and_default_cache() -> None:
     assert gm.default_model() is gm.default_model()
     np.testing.assert_array_equal(m.field(0.5, 2.0, 1000.0, 2026.0).b_n_t,
                                   gm.geomagnetic_field(0.5, 2.0, 1000.0, 2026.0).b_n_t)
+
+
+def test_interpolated_field_cache_matches_direct_wmm() -> None:
+    # the factor graph's lattice interpolation against direct WMM evaluation: the bound
+    # is the dipole estimate 12 B / r^2 * cell^2 / 8 ~ 0.01 nT (estimators.graph.FieldCache)
+    from inswind.estimators import factors as fac
+    from inswind.estimators.graph import FieldCache
+
+    lat0, lon0, year = 32.0 * DEG, 118.8 * DEG, 2026.9
+    origin = fac.TangentOrigin.from_geodetic(lat0, lon0, 10.0)
+    cache = FieldCache(origin, year)
+    rng = np.random.default_rng(3)
+    pts = rng.uniform([-150e3, -150e3, -50.0], [150e3, 150e3, 35e3], size=(40, 3))
+    for p in pts:
+        direct = gm.field_t(p, lat0, lon0, 10.0, year)
+        assert np.abs(cache.b_t(p) - direct).max() < 0.05e-9  # 0.05 nT
+    # on a lattice node the cache is the WMM value itself
+    node = np.array([3000.0, -2000.0, 12000.0])
+    np.testing.assert_allclose(cache.b_t(node), gm.field_t(node, lat0, lon0, 10.0, year),
+                               rtol=0, atol=1e-15)
+    # continuity across a cell boundary (the nearest-node cache jumped there)
+    a, b = cache.b_t(np.array([0.0, 0.0, 999.999])), cache.b_t(np.array([0.0, 0.0, 1000.001]))
+    assert np.abs(a - b).max() < 1e-12
+    assert len(cache) <= 8 * 42

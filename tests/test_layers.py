@@ -211,3 +211,30 @@ def test_config_validation():
         LayerConfig(thickness_m=0.0)
     with pytest.raises(ValueError):
         LayerConfig(good_sigma_mps=4.0, usable_sigma_mps=3.0)
+
+
+def test_implausible_speed_layer_reports_its_divergence() -> None:
+    # a layer faster than any wind on Earth (LayerConfig.implausible_speed_mps = 150 m/s)
+    # gets speed^2 I added to its covariance: any true wind below 150 m/s then lies inside
+    # the 95 % ellipse (NEES <= (s + 150)^2 / s^2 <= 4 < 5.991) and quality is unusable
+    cfg = LayerConfig(thickness_m=300.0)
+    b = LayerBuilder("x", cfg, 0.0, lambda t0, t1: np.diag([20.0**2, 20.0**2]))
+    for i in range(40):
+        b.add(t_ns=i * NS, z_m=10.0 * i, p_pa=100000.0 - 100.0 * i, u_mps=8000.0,
+              v_mps=6000.0, cov_uv=None)
+    layers = b.flush()
+    lw = [x for x in layers if x.kind == "height"][0]
+    assert lw.speed_mps == pytest.approx(10000.0)
+    assert lw.sigma_u_mps == pytest.approx(math.hypot(20.0, 10000.0))
+    assert lw.quality == "unusable"
+    for truth in ((0.0, 0.0), (-150.0, -1.0), (100.0, 100.0)):
+        nees = ((8000.0 - truth[0]) / lw.sigma_u_mps) ** 2 + ((6000.0 - truth[1]) /
+                                                              lw.sigma_v_mps) ** 2
+        assert nees < 5.991
+    # a plausible layer keeps its covariance
+    b2 = LayerBuilder("x", cfg, 0.0, lambda t0, t1: np.diag([2.0**2, 2.0**2]))
+    for i in range(40):
+        b2.add(t_ns=i * NS, z_m=10.0 * i, p_pa=100000.0 - 100.0 * i, u_mps=120.0,
+               v_mps=50.0, cov_uv=None)
+    lw2 = [x for x in b2.flush() if x.kind == "height"][0]
+    assert lw2.sigma_u_mps == pytest.approx(2.0)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.integrate import quad, simpson
+
 from inswind.models.wind import (
     ConstantWindField,
     ProfileWindField,
@@ -20,7 +22,6 @@ from inswind.models.wind import (
     speed_dir_from_uv,
     uv_from_speed_dir,
 )
-from scipy.integrate import quad, simpson
 
 SIN20, COS20 = 0.3420201433256687, 0.9396926207859084  # sin/cos of 20 deg (tables)
 
