@@ -497,7 +497,10 @@ class _FixedLag:
         self.window: deque[_WindowEntry] = deque()
         self.buffer: deque[tuple[float, GraphIncrement]] = deque()
         self.estimate: gtsam.Values | None = None
-        self.times: deque[float] = deque(maxlen=3600)  # update costs of the last hour
+        # update costs (s) of the last 3600 keyframes, a preallocated ring (28.8 kB: a
+        # deque of float objects grew by ~0.1 MB over the first hour)
+        self._times = np.zeros(3600)
+        self._n_times = 0
         self.fallbacks = 0
         self.last_error = ""
         self._phase_s: float | None = None
@@ -555,7 +558,8 @@ class _FixedLag:
                            record=False)
         out += self._capture(t_now)
         if inc.keyframe is not None:
-            self.times.append(time.perf_counter() - t0)
+            self._times[self._n_times % self._times.size] = time.perf_counter() - t0
+            self._n_times += 1
         return out
 
     def _block(self, t_s: float) -> float:
@@ -717,7 +721,7 @@ class _FixedLag:
         self.smoother.update(graph, values, {k: self._block(v) for k, v in ts.items()})
 
     def diagnostics(self) -> dict[str, float | int | str | None]:
-        t = np.asarray(self.times) * 1e3
+        t = self._times[:min(self._n_times, self._times.size)] * 1e3
         d: dict[str, float | int | str | None] = {"smoother": self.kind,
                                                    "smoother_fallbacks": self.fallbacks}
         if len(t):

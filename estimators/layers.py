@@ -99,6 +99,11 @@ class LayerConfig:
         Quality thresholds on the 1-sigma of each wind component.
     descent_tolerance_m : float
         A sample this far below the highest height seen is treated as descent and dropped.
+    level_max_span_s : float
+        A pressure-level wind averages at most the last this-many seconds of samples in
+        its window: a balloon floating at a level (it happens at the ceiling, measured
+        on a 2-hour flight held at 10 hPa) would otherwise make the level window hold
+        every sample of the float (~0.3 MB per 10 minutes per estimator).
     implausible_speed_mps : float or None
         A layer wind faster than this has diverged: no wind on Earth blows that fast (the
         strongest upper winds measured are ~110-120 m/s in jet cores, e.g. 118 m/s at
@@ -117,6 +122,7 @@ class LayerConfig:
     good_sigma_mps: float = 1.0
     usable_sigma_mps: float = 3.0
     descent_tolerance_m: float = 100.0
+    level_max_span_s: float = 600.0
     implausible_speed_mps: float | None = 150.0
 
     def __post_init__(self) -> None:
@@ -128,6 +134,8 @@ class LayerConfig:
             raise ValueError("need 0 < good_sigma_mps <= usable_sigma_mps")
         if not self.descent_tolerance_m > 0.0:
             raise ValueError("descent_tolerance_m must be > 0")
+        if not self.level_max_span_s > 0.0:
+            raise ValueError("level_max_span_s must be > 0")
         if self.implausible_speed_mps is not None and not self.implausible_speed_mps > 0.0:
             raise ValueError("implausible_speed_mps must be > 0 or None")
 
@@ -420,7 +428,8 @@ class LayerBuilder:
         self._levels_open = still
         # keep only samples that can still fall in a level window
         z_keep = max(self._z_max, s.z_m) - 2.0 * half - self._cfg.descent_tolerance_m
-        while self._recent and self._recent[0].z_m < z_keep:
+        t_keep = s.t_ns - int(self._cfg.level_max_span_s * 1e9)
+        while self._recent and (self._recent[0].z_m < z_keep or self._recent[0].t_ns < t_keep):
             self._recent.popleft()
         return out
 

@@ -124,7 +124,7 @@ def test_model_instance_and_default_cache() -> None:
 
 def test_interpolated_field_cache_matches_direct_wmm() -> None:
     # the factor graph's lattice interpolation against direct WMM evaluation: the bound
-    # is the dipole estimate 12 B / r^2 * cell^2 / 8 ~ 0.01 nT (estimators.graph.FieldCache)
+    # is far below any magnetometer's noise (graph.FieldCache: 0.05 nT measured)
     from inswind.estimators import factors as fac
     from inswind.estimators.graph import FieldCache
 
@@ -135,12 +135,36 @@ def test_interpolated_field_cache_matches_direct_wmm() -> None:
     pts = rng.uniform([-150e3, -150e3, -50.0], [150e3, 150e3, 35e3], size=(40, 3))
     for p in pts:
         direct = gm.field_t(p, lat0, lon0, 10.0, year)
-        assert np.abs(cache.b_t(p) - direct).max() < 0.05e-9  # 0.05 nT
+        assert np.abs(cache.b_t(p) - direct).max() < 0.1e-9  # 0.1 nT
     # on a lattice node the cache is the WMM value itself
-    node = np.array([3000.0, -2000.0, 12000.0])
+    node = np.array([30e3, -20e3, 12000.0])  # a node of the 5 km x 1 km lattice
     np.testing.assert_allclose(cache.b_t(node), gm.field_t(node, lat0, lon0, 10.0, year),
                                rtol=0, atol=1e-15)
     # continuity across a cell boundary (the nearest-node cache jumped there)
     a, b = cache.b_t(np.array([0.0, 0.0, 999.999])), cache.b_t(np.array([0.0, 0.0, 1000.001]))
     assert np.abs(a - b).max() < 1e-12
-    assert len(cache) <= 8 * 42
+
+
+def test_field_cache_clamps_a_diverged_position_and_stays_bounded() -> None:
+    from inswind.estimators import factors as fac
+    from inswind.estimators.graph import FieldCache
+
+    lat0, lon0, year = 52.2 * DEG, 14.1 * DEG, 2026.9
+    origin = fac.TangentOrigin.from_geodetic(lat0, lon0, 150.0)
+    cache = FieldCache(origin, year, max_nodes=64, max_offset_m=500e3)
+    near = np.array([40e3, -25e3, 9000.0])
+    np.testing.assert_array_equal(cache.plausible(near), near)
+    # 3000 km east at 20 km height: evaluated 500 km east at 20 km height
+    far = np.array([3000e3, 0.0, 20e3 - 3000e3**2 / (2 * 6.371e6)])
+    p = cache.plausible(far)
+    assert math.hypot(p[0], p[1]) == pytest.approx(500e3, rel=1e-9)
+    assert p[1] == pytest.approx(0.0, abs=1e-6)
+    h_far, _ = fac.ellipsoidal_height_t(far, origin)
+    h_p, _ = fac.ellipsoidal_height_t(p, origin)
+    assert h_p == pytest.approx(h_far, abs=0.5)
+    np.testing.assert_allclose(cache.b_t(far), gm.field_t(p, lat0, lon0, 150.0, year),
+                               rtol=0, atol=0.1e-9)
+    # a diverging estimate walking away 2 km per keyframe for two hours: bounded memory
+    for k in range(7200):
+        cache.b_t(np.array([2000.0 * k, 500.0 * k, 10000.0]))
+    assert len(cache) <= 64

@@ -238,3 +238,21 @@ def test_implausible_speed_layer_reports_its_divergence() -> None:
                v_mps=50.0, cov_uv=None)
     lw2 = [x for x in b2.flush() if x.kind == "height"][0]
     assert lw2.sigma_u_mps == pytest.approx(2.0)
+
+
+def test_floating_at_a_level_keeps_bounded_samples() -> None:
+    # a balloon floating inside the 10 hPa level window for two hours (1 Hz samples):
+    # the level window keeps the last level_max_span_s (600 s) of samples, no more
+    cfg = LayerConfig(thickness_m=300.0, level_max_span_s=600.0)
+    b = LayerBuilder("x", cfg, 0.0)
+    z_float = 31000.0
+    for i in range(7200):
+        z = min(5.0 * i, z_float)
+        p = 101325.0 * math.exp(-z / 7000.0) if z < z_float else 1000.0
+        u = 10.0 if i < 7200 - 300 else 20.0  # the wind changes in the last 5 minutes
+        b.add(t_ns=i * NS, z_m=z, p_pa=p, u_mps=u, v_mps=0.0, cov_uv=np.eye(2))
+    assert len(b._recent) <= 601
+    levels = [lw for lw in b.flush() if lw.kind == "pressure"]
+    lw10 = [lw for lw in levels if lw.p_level_pa == 1000.0][0]
+    assert lw10.n_samples == 601
+    assert lw10.u_mps == pytest.approx((301 * 10.0 + 300 * 20.0) / 601)
