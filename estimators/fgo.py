@@ -504,6 +504,7 @@ class _FixedLag:
         self.fallbacks = 0
         self.last_error = ""
         self._phase_s: float | None = None
+        self._n_updates = 0
 
     def _isam_params(self) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
@@ -525,8 +526,25 @@ class _FixedLag:
         return gtsam.IncrementalFixedLagSmoother(self.cfg.lag_s, self._isam_params())
 
     # -- updates ---------------------------------------------------------------------------
+    def _sonde_phase(self) -> float:
+        """A number in [0, 1) fixed per sonde by its ids (CRC-32: the same live and in
+        replay), used to spread periodic work of sondes switched on in the same second."""
+        ids = f"{self.est._station_id}/{self.est._sonde_id}".encode()
+        return (zlib.crc32(ids) % 1000) / 1000.0
+
     def add(self, inc: GraphIncrement) -> list[LayerWind]:
         t0 = time.perf_counter()
+        if self._n_updates == 0 and self.cfg.relinearize_skip > 1:
+            # iSAM2 relinearises on every relinearize_skip-th update, counted from the
+            # smoother's first: empty updates shift that count by a per-sonde phase, so a
+            # station's sondes switched on in the same second do not all relinearise in
+            # the same second (measured: 120 identical flights, p99 ack latency ~1 s in
+            # the seconds where they did). Half a period away from the sonde's
+            # marginalisation blocks (:meth:`_block`), so the two never share an update.
+            phase = (self._sonde_phase() + 0.5) % 1.0
+            for _ in range(int(phase * self.cfg.relinearize_skip)):
+                self.smoother.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), {})
+        self._n_updates += 1
         g = inc.graph()
         ts = {int(k): float(v) for k, v in inc.timestamps.items()}
         try:
@@ -574,8 +592,7 @@ class _FixedLag:
         if b <= 0.0:
             return t_s
         if self._phase_s is None:
-            ids = f"{self.est._station_id}/{self.est._sonde_id}".encode()
-            self._phase_s = (zlib.crc32(ids) % 1000) / 1000.0 * b
+            self._phase_s = self._sonde_phase() * b
         return self._phase_s + b * math.floor((t_s - self._phase_s) / b + 1e-9)
 
     def _capture(self, t_now: float, everything: bool = False) -> list[LayerWind]:
