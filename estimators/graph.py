@@ -319,9 +319,6 @@ class FactorGraphConfig:
         ``b_t = C_tn(p_t) b_n(origin)`` -- the simplification of a simulator that does not
         vary the field along the path (over 10 km of ascent the real field changes by
         ~200 nT, a 4 mrad tilt if ignored).
-    field_max_offset_m : float
-        The field is evaluated no farther than this from the launch site horizontally
-        (m; a diverged estimate is clamped, :class:`FieldCache`).
     baro_model_floor_m, baro_model_frac : float
         Hypsometric model error: floor (m) plus fraction of the height above the station.
     baro_factor : {"linearised", "exact"}
@@ -436,7 +433,6 @@ class FactorGraphConfig:
     mag_disturbance_t: float = 100e-9
     mag_average_samples: bool = True
     field_model: Literal["wmm", "launch_site"] = "wmm"
-    field_max_offset_m: float = 500e3
     baro_model_floor_m: float = 1.0
     baro_model_frac: float = 2e-3
     baro_factor: Literal["linearised", "exact"] = "linearised"
@@ -666,7 +662,7 @@ class AdaptiveNoise:
 
 
 class FieldCache:
-    """WMM field in ``t``, trilinearly interpolated on a lattice, near a plausible position.
+    """WMM field in ``t``, trilinearly interpolated on a lattice.
 
     ``b_t(p_t)`` interpolates :func:`inswind.models.geomagnetic.field_t` evaluated at the
     eight lattice nodes around ``p_t``; nodes are ``cell_h_m`` (5 km) apart horizontally
@@ -684,29 +680,30 @@ class FieldCache:
     nearest-node cells (~15 nT) a navigation-grade noise-free flight drifted by 0.08 m/s
     in 8 minutes through the tilt that the changing error imposed.
 
-    Plausible position: a diverging INS estimate can put the sonde thousands of km away
-    (measured: an uncalibrated paper-part sonde's live estimate 2700 km out after two
-    hours), where the model field says nothing about the field the sonde sees, and a
-    cache keyed there grew by one entry per keyframe (+2.2 MB per 2-hour session). The
-    horizontal offset from the launch site is therefore clamped to ``max_offset_m``
-    (500 km, beyond the drift of a real sounding: ~100 m/s for 1.5 h) and the height to
-    -1 .. 60 km, keeping the estimate's ellipsoidal height. With ``model="launch_site"``
-    the field is the launch-site WMM vector held constant in the local-level frame at the
-    sonde, ``C_tn(p_t) b_n(origin)`` (see ``FactorGraphConfig.field_model``); it is
-    evaluated directly (no lattice).
+    No position is clamped: a diverging INS estimate can put the sonde thousands of km
+    away (measured: an uncalibrated paper-part sonde's live estimate 2700 km out after two
+    hours), and the field is evaluated there. Clamping the evaluation to 500 km from the
+    launch site was tried and reverted: the batch's choice between its two
+    initialisations relies on that field mismatch to reject a diverged one
+    (table2_30mps_090 seed 3, paper parts: with the clamp the identity initialisation
+    won, 636 instead of 161 m/s mean layer error). Memory is bounded by the LRU (the
+    earlier cache, keyed by 100 m cells and cleared only at 20000 entries, grew by one
+    entry per keyframe on such a flight: +2.2 MB per 2-hour session).
+
+    With ``model="launch_site"`` the field is the launch-site WMM vector held constant in
+    the local-level frame at the sonde, ``C_tn(p_t) b_n(origin)`` (see
+    ``FactorGraphConfig.field_model``); it is evaluated directly (no lattice).
     """
 
     def __init__(self, origin: fac.TangentOrigin, decimal_year: float,
                  cell_h_m: float = 5000.0, cell_v_m: float = 1000.0,
-                 max_nodes: int = 1024, model: str = "wmm",
-                 max_offset_m: float = 500e3) -> None:
+                 max_nodes: int = 1024, model: str = "wmm") -> None:
         self._o = origin
         self._year = decimal_year
         self._cell = (float(cell_h_m), float(cell_h_m), float(cell_v_m))
         self._nodes: OrderedDict[tuple[int, int, int], FloatArray] = OrderedDict()
         self._max = max(8, int(max_nodes))
         self._model = model
-        self._max_offset = float(max_offset_m)
         self.evaluations = 0
         self._b_n0 = np.asarray(geomagnetic.geomagnetic_field(
             origin.lat0_rad, origin.lon0_rad, origin.h0_m, decimal_year).b_n_t, dtype=float)
@@ -730,29 +727,9 @@ class FieldCache:
             self._nodes.popitem(last=False)
         return b
 
-    def plausible(self, p_t: FloatArray) -> FloatArray:
-        """``p_t`` with its horizontal offset clamped to ``max_offset_m`` and its
-        ellipsoidal height to -1 .. 60 km (unchanged for a plausible position)."""
-        x, y, z = (float(c) for c in p_t)
-        d = math.hypot(x, y)
-        h, _ = fac.ellipsoidal_height_t(np.array([x, y, z]), self._o)
-        h_c = min(max(h, -1000.0), 60_000.0)
-        if d <= self._max_offset and h_c == h:
-            return np.array([x, y, z])
-        if d > self._max_offset:
-            x, y = x * self._max_offset / d, y * self._max_offset / d
-        # tangent-plane z of height h_c at the clamped offset (first order in d / R)
-        r_e = 6_371_000.0
-        z_c = h_c - (x * x + y * y) / (2.0 * r_e)
-        for _ in range(3):  # refine on the ellipsoid
-            h_z, grad = fac.ellipsoidal_height_t(np.array([x, y, z_c]), self._o)
-            z_c += (h_c - h_z) / float(grad[2])
-        return np.array([x, y, z_c])
-
     def b_t(self, p_t: FloatArray) -> FloatArray:
-        """Field (tesla, resolved in ``t``) at the tangent-frame position ``p_t`` (m),
-        taken at :meth:`plausible` ``(p_t)``."""
-        p = self.plausible(p_t)
+        """Field (tesla, resolved in ``t``) at the tangent-frame position ``p_t`` (m)."""
+        p = np.asarray(p_t, dtype=float)
         if self._model == "launch_site":
             lat, lon, _ = self._o.geodetic(p)
             return np.asarray(earth.C_tn(lat, lon, self._o.lat0_rad, self._o.lon0_rad)
@@ -1129,8 +1106,7 @@ class GraphBuilder:
         self.origin = fac.TangentOrigin.from_geodetic(lat0, lon0, st.h_m)
         self._omega_ie_t = np.asarray(earth.omega_ie_n(lat0), dtype=float)
         year = geomagnetic.decimal_year_from_unix_ns(frame.t_ns)
-        self.field = FieldCache(self.origin, year, model=cfg.field_model,
-                                max_offset_m=cfg.field_max_offset_m)
+        self.field = FieldCache(self.origin, year, model=cfg.field_model)
         self._t0_ns = frame.t_ns
         self._p0_pa = frame.p_pa
         # Station height (ellipsoidal) taken as geometric height above MSL for the

@@ -145,24 +145,16 @@ def test_interpolated_field_cache_matches_direct_wmm() -> None:
     assert np.abs(a - b).max() < 1e-12
 
 
-def test_field_cache_clamps_a_diverged_position_and_stays_bounded() -> None:
+def test_field_cache_far_from_the_site_is_direct_wmm_and_stays_bounded() -> None:
     from inswind.estimators import factors as fac
     from inswind.estimators.graph import FieldCache
 
     lat0, lon0, year = 52.2 * DEG, 14.1 * DEG, 2026.9
     origin = fac.TangentOrigin.from_geodetic(lat0, lon0, 150.0)
-    cache = FieldCache(origin, year, max_nodes=64, max_offset_m=500e3)
-    near = np.array([40e3, -25e3, 9000.0])
-    np.testing.assert_array_equal(cache.plausible(near), near)
-    # 3000 km east at 20 km height: evaluated 500 km east at 20 km height
+    cache = FieldCache(origin, year, max_nodes=64)
+    # a diverged estimate 3000 km east: the field is evaluated there (no clamp)
     far = np.array([3000e3, 0.0, 20e3 - 3000e3**2 / (2 * 6.371e6)])
-    p = cache.plausible(far)
-    assert math.hypot(p[0], p[1]) == pytest.approx(500e3, rel=1e-9)
-    assert p[1] == pytest.approx(0.0, abs=1e-6)
-    h_far, _ = fac.ellipsoidal_height_t(far, origin)
-    h_p, _ = fac.ellipsoidal_height_t(p, origin)
-    assert h_p == pytest.approx(h_far, abs=0.5)
-    np.testing.assert_allclose(cache.b_t(far), gm.field_t(p, lat0, lon0, 150.0, year),
+    np.testing.assert_allclose(cache.b_t(far), gm.field_t(far, lat0, lon0, 150.0, year),
                                rtol=0, atol=0.1e-9)
     # a diverging estimate walking away 2 km per keyframe for two hours: bounded memory
     for k in range(7200):
