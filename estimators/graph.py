@@ -666,15 +666,23 @@ class FieldCache:
 
     ``b_t(p_t)`` interpolates :func:`inswind.models.geomagnetic.field_t` evaluated at the
     eight lattice nodes around ``p_t``; nodes are ``cell_h_m`` (5 km) apart horizontally
-    and ``cell_v_m`` (1 km) vertically, each evaluated once and kept in a least-recently
+    and ``cell_v_m`` (5 km) vertically, each evaluated once and kept in a least-recently
     used cache of at most ``max_nodes`` (1024 nodes, ~0.4 MB).
 
     Accuracy: the main field is smooth on these scales (WMM's shortest wavelength, degree
     12, is ~3000 km; for a dipole the second derivative is ``~12 B / r^2`` radially, so
-    ``12 B dz^2 / (8 r^2)`` ~ 0.01 nT at 1 km). Measured against direct evaluation over
-    +-150 km and 0-35 km: at most 0.05 nT with 5 km horizontal cells (0.2 nT with 10 km,
-    where the tangent frame's own curvature adds to the field's); the test asserts
-    < 0.1 nT. The interpolant is continuous: the earlier nearest-node cache (100 m
+    ``12 B dz^2 / (8 r^2)`` ~ 0.2 nT at 5 km). Measured against direct evaluation over
+    +-150 km and 0-35 km: at most 0.04-0.05 nT with 5 km horizontal cells whether the
+    vertical spacing is 1, 2 or 5 km (0.2 nT with 10 km horizontal cells, where the
+    tangent frame's own curvature adds to the field's); the test asserts < 0.1 nT. Cost:
+    a diverged live estimate moving ~1-2 km per keyframe (and, thousands of km out, its
+    tangent-frame z by ~0.5 km) needed up to 4-8 new nodes per keyframe with 1 km
+    vertical cells (measured: the 8-sonde 2-hour service run fell 8-23 s behind after
+    ~50 minutes), and still ~7 with 5 km cells once the estimate raced through the
+    Earth at 5-10 km per keyframe. Beyond ``lattice_m`` (1000 km, far outside any real
+    sounding) from the launch site in any tangent coordinate the field is therefore
+    evaluated directly, one WMM call per request and nothing cached, which is what the
+    earlier 100 m nearest-node cache cost there too. The interpolant is continuous: the earlier nearest-node cache (100 m
     cells, error up to ~2 nT, jumping at cell boundaries) had to stay that fine because
     the quantisation error is not a constant offset like the model's own error: with 1 km
     nearest-node cells (~15 nT) a navigation-grade noise-free flight drifted by 0.08 m/s
@@ -696,14 +704,16 @@ class FieldCache:
     """
 
     def __init__(self, origin: fac.TangentOrigin, decimal_year: float,
-                 cell_h_m: float = 5000.0, cell_v_m: float = 1000.0,
-                 max_nodes: int = 1024, model: str = "wmm") -> None:
+                 cell_h_m: float = 5000.0, cell_v_m: float = 5000.0,
+                 max_nodes: int = 1024, model: str = "wmm",
+                 lattice_m: float = 1_000_000.0) -> None:
         self._o = origin
         self._year = decimal_year
         self._cell = (float(cell_h_m), float(cell_h_m), float(cell_v_m))
         self._nodes: OrderedDict[tuple[int, int, int], FloatArray] = OrderedDict()
         self._max = max(8, int(max_nodes))
         self._model = model
+        self._lattice_m = float(lattice_m)
         self.evaluations = 0
         self._b_n0 = np.asarray(geomagnetic.geomagnetic_field(
             origin.lat0_rad, origin.lon0_rad, origin.h0_m, decimal_year).b_n_t, dtype=float)
@@ -734,6 +744,11 @@ class FieldCache:
             lat, lon, _ = self._o.geodetic(p)
             return np.asarray(earth.C_tn(lat, lon, self._o.lat0_rad, self._o.lon0_rad)
                               ) @ self._b_n0
+        if max(abs(float(c)) for c in p) > self._lattice_m:  # diverged: one direct call
+            self.evaluations += 1
+            o = self._o
+            return np.asarray(geomagnetic.field_t(p, o.lat0_rad, o.lon0_rad, o.h0_m,
+                                                  self._year), dtype=float)
         q = [float(p[i]) / self._cell[i] for i in range(3)]
         i0 = [math.floor(c) for c in q]
         f = [c - i for c, i in zip(q, i0, strict=True)]

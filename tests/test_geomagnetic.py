@@ -137,11 +137,11 @@ def test_interpolated_field_cache_matches_direct_wmm() -> None:
         direct = gm.field_t(p, lat0, lon0, 10.0, year)
         assert np.abs(cache.b_t(p) - direct).max() < 0.1e-9  # 0.1 nT
     # on a lattice node the cache is the WMM value itself
-    node = np.array([30e3, -20e3, 12000.0])  # a node of the 5 km x 1 km lattice
+    node = np.array([30e3, -20e3, 10000.0])  # a node of the 5 km lattice
     np.testing.assert_allclose(cache.b_t(node), gm.field_t(node, lat0, lon0, 10.0, year),
                                rtol=0, atol=1e-15)
     # continuity across a cell boundary (the nearest-node cache jumped there)
-    a, b = cache.b_t(np.array([0.0, 0.0, 999.999])), cache.b_t(np.array([0.0, 0.0, 1000.001]))
+    a, b = cache.b_t(np.array([0.0, 0.0, 4999.999])), cache.b_t(np.array([0.0, 0.0, 5000.001]))
     assert np.abs(a - b).max() < 1e-12
 
 
@@ -156,7 +156,12 @@ def test_field_cache_far_from_the_site_is_direct_wmm_and_stays_bounded() -> None
     far = np.array([3000e3, 0.0, 20e3 - 3000e3**2 / (2 * 6.371e6)])
     np.testing.assert_allclose(cache.b_t(far), gm.field_t(far, lat0, lon0, 150.0, year),
                                rtol=0, atol=0.1e-9)
-    # a diverging estimate walking away 2 km per keyframe for two hours: bounded memory
+    # a diverging estimate walking away 2 km per keyframe for two hours: bounded memory,
+    # and beyond 1000 km one direct evaluation per request
     for k in range(7200):
         cache.b_t(np.array([2000.0 * k, 500.0 * k, 10000.0]))
     assert len(cache) <= 64
+    n0 = cache.evaluations
+    for k in range(100):
+        cache.b_t(np.array([2e6 + 7000.0 * k, 0.0, 10000.0]))
+    assert cache.evaluations - n0 == 100
