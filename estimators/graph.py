@@ -682,7 +682,9 @@ class FieldCache:
     Earth at 5-10 km per keyframe. Beyond ``lattice_m`` (1000 km, far outside any real
     sounding) from the launch site in any tangent coordinate the field is therefore
     evaluated directly, one WMM call per request and nothing cached, which is what the
-    earlier 100 m nearest-node cache cost there too. The interpolant is continuous: the earlier nearest-node cache (100 m
+    earlier 100 m nearest-node cache cost there too.
+
+    The interpolant is continuous: the earlier nearest-node cache (100 m
     cells, error up to ~2 nT, jumping at cell boundaries) had to stay that fine because
     the quantisation error is not a constant offset like the model's own error: with 1 km
     nearest-node cells (~15 nT) a navigation-grade noise-free flight drifted by 0.08 m/s
