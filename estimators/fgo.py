@@ -760,21 +760,6 @@ def _copy_value(dst: gtsam.Values, src: gtsam.Values, key: int) -> None:
 
 
 # --- replay: whole-flight batch -----------------------------------------------------------------
-@dataclass
-class _InitRun:
-    """One chunked initialisation in progress (:meth:`_Batch._advance`)."""
-
-    scaling: Literal["identity", "marquardt"]
-    est: gtsam.Values
-    by_hi: dict[int, list[int]]   # factor indices by their last keyframe (-1: none)
-    by_kf: dict[int, list[int]]   # record indices by keyframe
-    done: int = -1                # last keyframe initialised
-    chunks: int = 0
-    iterations: int = 0
-    fallbacks: int = 0
-    stalled: int = 0
-
-
 class _Batch:
     """Batch engine: buffers the whole graph, solves it in :meth:`finish`."""
 
@@ -1013,8 +998,7 @@ class _Batch:
         """
         k = 1.345
         total = float(self.graph.error(est))
-        records = [r for _, r in self.records]
-        for r in records:
+        for _, r in self.records:
             x = float(np.linalg.norm(r.whitened_residual(est)))
             if self.cfg.robust_kernel == "huber" and r.kind in ("baro", "mag") and x > k:
                 rho = k * x - 0.5 * k * k
@@ -1039,86 +1023,71 @@ class _Batch:
         at 900 s but 76846 vs 18794 over the hour: identity chosen, 678 instead of
         61 m/s). Both always run over the whole flight."""
         mode = self.cfg.batch_chunk_scaling
-        if mode != "best":
-            run = self._start(mode)
-            self._advance(run)
-            return self._finish_run(run)
-        start = self._state()
-        run_i = self._start("identity")
-        self._advance(run_i)
-        err_i = self.nominal_error(run_i.est)
-        after_i = self._state()
-        self._set_state(start)
-        run_m = self._start("marquardt")
-        self._advance(run_m)
-        err_m = self.nominal_error(run_m.est)
-        self.stats["batch_init_nominal_error_identity"] = err_i
-        self.stats["batch_init_nominal_error_marquardt"] = err_m
-        if err_m < err_i:
-            run = run_m
+        if mode == "best":
+            start = self._state()
+            est_i, counts_i = self._initialise("identity")
+            err_i = self.nominal_error(est_i)
+            after_i = self._state()
+            self._set_state(start)
+            est, counts = self._initialise("marquardt")
+            err_m = self.nominal_error(est)
+            self.stats["batch_init_nominal_error_identity"] = err_i
+            self.stats["batch_init_nominal_error_marquardt"] = err_m
+            mode = "marquardt"
+            if not err_m < err_i:
+                self._set_state(after_i)
+                est, counts, mode = est_i, counts_i, "identity"
+            self.stats["batch_init_scaling"] = mode
         else:
-            self._set_state(after_i)
-            run = run_i
-        self.stats["batch_init_scaling"] = run.scaling
-        return self._finish_run(run)
+            est, counts = self._initialise(mode)
+        self.stats.update({f"batch_init_{k}": v for k, v in counts.items()})
+        p_eval = {kf.index: np.asarray(est.atPose3(kf.x).translation()) for kf in self.kfs}
+        return est, p_eval
 
-    def _start(self, scaling: Literal["identity", "marquardt"]) -> _InitRun:
+    def _initialise(self, scaling: Literal["identity", "marquardt"]
+                    ) -> tuple[gtsam.Values, dict[str, int]]:
+        """Sequential chunked initialisation, causal like the live smoother.
+
+        Chunks of ``batch_chunk_keyframes`` are predicted from the previous chunk's
+        solution (:meth:`_repredict`), their measurement factors re-made with the model
+        field at that prediction and the adaptive scales so far, solved with the previous
+        chunk's last keyframe (and the flight constants) held by tight priors, and their
+        residuals fed to the adaptive scales. Returns the estimate and its counters
+        (chunks, stalled chunks, LM iterations, QR fallbacks).
+        """
+        est = gtsam.Values(self.values)
+        n = len(self.kfs)
+        chunk = max(5, self.cfg.batch_chunk_keyframes)
         by_hi: dict[int, list[int]] = {}
         for i, (_, hi) in enumerate(self.span):
             by_hi.setdefault(hi, []).append(i)
         by_kf: dict[int, list[int]] = {}
         for j, (_, r) in enumerate(self.records):
             by_kf.setdefault(r.keyframe, []).append(j)
-        return _InitRun(scaling=scaling, est=gtsam.Values(self.values), by_hi=by_hi,
-                        by_kf=by_kf)
-
-    def _advance(self, run: _InitRun) -> None:
-        """Sequential chunked initialisation, causal like the live smoother, to the end of
-        the flight.
-
-        Chunks of ``batch_chunk_keyframes`` are predicted from the previous chunk's
-        solution (:meth:`_repredict`), their measurement factors re-made with the model
-        field at that prediction and the adaptive scales so far, solved with the previous
-        chunk's last keyframe (and the flight constants) held by tight priors, and their
-        residuals fed to the adaptive scales.
-        """
-        n = len(self.kfs)
-        last = n - 1
-        chunk = max(5, self.cfg.batch_chunk_keyframes)
+        counts = {"chunks": 0, "stalled_chunks": 0, "lm_iterations": 0, "qr_fallbacks": 0}
         overlap = max(0, self.cfg.batch_chunk_overlap)
-        est = run.est
-        while run.done < last:
-            done = run.done
+        done = -1
+        while done < n - 1:
             end = min(n - 1, done + chunk)
             a = max(0, done - overlap)
             if done >= 0:
                 self._repredict(est, done + 1, end)
-            self._remake(est, done + 1, end, run.by_kf)
-            g, vals = self._subgraph(a, end, est, run.by_hi)
+            self._remake(est, done + 1, end, by_kf)
+            g, vals = self._subgraph(a, end, est, by_hi)
             sol, info = solve_levenberg_marquardt(
-                g, vals, self.cfg.batch_chunk_iterations, rel_tol=1e-4,
-                scaling=run.scaling)
-            run.iterations += int(info["iterations"])
-            run.fallbacks += int(info["qr_fallbacks"])
-            run.stalled += int(not info["converged"])
+                g, vals, self.cfg.batch_chunk_iterations, rel_tol=1e-4, scaling=scaling)
+            counts["lm_iterations"] += int(info["iterations"])
+            counts["qr_fallbacks"] += int(info["qr_fallbacks"])
+            counts["stalled_chunks"] += int(not info["converged"])
+            counts["chunks"] += 1
             est.update(sol)
             for k in range(done + 1, end + 1):
-                for j in run.by_kf.get(k, ()):
+                for j in by_kf.get(k, ()):
                     r = self.records[j][1]
                     if r.kind in ("baro", "mag"):
                         self.b.observe_residual(r.kind, r.whitened_residual(est))
-            run.done = end
-            run.chunks += 1
-
-    def _finish_run(self, run: _InitRun) -> tuple[gtsam.Values, dict[int, FloatArray]]:
-        """The run's estimate and the positions at which gravity and the field were
-        evaluated (its counters go to the diagnostics)."""
-        self.stats["batch_init_chunks"] = run.chunks
-        self.stats["batch_init_stalled_chunks"] = run.stalled
-        self.stats["batch_init_lm_iterations"] = run.iterations
-        self.stats["batch_init_qr_fallbacks"] = run.fallbacks
-        p_eval = {kf.index: np.asarray(run.est.atPose3(kf.x).translation()) for kf in self.kfs}
-        return run.est, p_eval
+            done = end
+        return est, counts
 
     def _refresh(self, est: gtsam.Values) -> dict[int, FloatArray]:
         """Gravity and model field re-evaluated at the solution (adaptive scales kept)."""
