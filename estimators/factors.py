@@ -348,48 +348,77 @@ def magnetometer_error(
     from ``Exp(dphi)^T m = m - dphi x m``); hard iron ``M``; field error
     ``(I + S) C_tb^T``; axis error ``d e_i / d S_ij = m_j`` (3 x 9).
     """
-    # scalar float code: numpy's small-array overhead dominated this per-evaluation cost
-    keys = this.keys()
-    C_tb = values.atPose3(keys[0]).rotation().matrix()
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = C_tb.tolist()
-    bx, by, bz = b_t_t.tolist()
+    keys = [int(k) for k in this.keys()]
     i_fe = 1 + int(has_hard_iron)
     i_ax = i_fe + int(has_field_error)
-    if has_field_error:
-        dx, dy, dz = values.atVector(keys[i_fe]).tolist()
+    return _magnetometer_eval(
+        keys[0], keys[1] if has_hard_iron else None, keys[i_fe] if has_field_error else None,
+        keys[i_ax] if has_axis_error else None, tuple(np.asarray(m_b_t, dtype=float).tolist()),
+        tuple(np.asarray(b_t_t, dtype=float).tolist()), np.asarray(M_hi, dtype=float),
+        this, values, jacobians)
+
+
+def _magnetometer_eval(
+    k_pose: int,
+    k_hi: int | None,
+    k_fe: int | None,
+    k_ax: int | None,
+    m_b: tuple[float, float, float],
+    b_t: tuple[float, float, float],
+    M_hi: FloatArray,
+    this: gtsam.CustomFactor,
+    values: gtsam.Values,
+    jacobians: list[FloatArray] | None,
+) -> FloatArray:
+    """:func:`magnetometer_error` with its keys and measurement bound in advance (the
+    factor's callback): scalar float code, since numpy's small-array overhead and the
+    per-call key lookups dominated this per-evaluation cost."""
+    C_tb = values.atPose3(k_pose).rotation().matrix()
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = C_tb.tolist()
+    bx, by, bz = b_t
+    if k_fe is not None:
+        dx, dy, dz = values.atVector(k_fe).tolist()
         bx, by, bz = bx + dx, by + dy, bz + dz
     m0 = r00 * bx + r10 * by + r20 * bz  # m_pred = C_tb^T b_t
     m1 = r01 * bx + r11 * by + r21 * bz
     m2 = r02 * bx + r12 * by + r22 * bz
-    if has_axis_error:
-        S = values.atVector(keys[i_ax])
-        A = np.eye(3) + np.asarray(S).reshape(3, 3)
+    A = None
+    if k_ax is not None:
+        A = np.eye(3) + np.asarray(values.atVector(k_ax)).reshape(3, 3)
         n0, n1, n2 = (A @ np.array([m0, m1, m2])).tolist()
     else:
         n0, n1, n2 = m0, m1, m2
-    mx, my, mz = m_b_t.tolist()
+    mx, my, mz = m_b
     e0, e1, e2 = n0 - mx, n1 - my, n2 - mz
-    if has_hard_iron:
-        hx, hy, hz = values.atVector(keys[1]).tolist()
+    if k_hi is not None:
+        hx, hy, hz = values.atVector(k_hi).tolist()
         (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = M_hi.tolist()
         e0 = e0 + (a00 * hx + a01 * hy + a02 * hz)
         e1 = e1 + (a10 * hx + a11 * hy + a12 * hz)
         e2 = e2 + (a20 * hx + a21 * hy + a22 * hz)
     if jacobians is not None:
-        sk = np.array([[0.0, -m2, m1], [m2, 0.0, -m0], [-m1, m0, 0.0]])  # skew(m_pred)
-        J = np.zeros((3, 6))
-        J[:, :3] = A @ sk if has_axis_error else sk
-        jacobians[0] = J
-        if has_hard_iron:
-            jacobians[1] = np.array(M_hi, dtype=float)
-        if has_field_error:
-            jacobians[i_fe] = (A @ C_tb.T) if has_axis_error else C_tb.T.copy()
-        if has_axis_error:
+        if A is None:  # [skew(m_pred), 0]
+            jacobians[0] = np.array([[0.0, -m2, m1, 0.0, 0.0, 0.0],
+                                     [m2, 0.0, -m0, 0.0, 0.0, 0.0],
+                                     [-m1, m0, 0.0, 0.0, 0.0, 0.0]])
+        else:
+            sk = np.array([[0.0, -m2, m1], [m2, 0.0, -m0], [-m1, m0, 0.0]])
+            J = np.zeros((3, 6))
+            J[:, :3] = A @ sk
+            jacobians[0] = J
+        i = 1
+        if k_hi is not None:
+            jacobians[i] = M_hi
+            i += 1
+        if k_fe is not None:
+            jacobians[i] = (A @ C_tb.T) if A is not None else C_tb.T.copy()
+            i += 1
+        if k_ax is not None:
             mrow = np.array([m0, m1, m2])
             Js = np.zeros((3, 9))
-            for i in range(3):
-                Js[i, 3 * i:3 * i + 3] = mrow
-            jacobians[i_ax] = Js
+            for r in range(3):
+                Js[r, 3 * r:3 * r + 3] = mrow
+            jacobians[i] = Js
     return np.array([e0, e1, e2])
 
 
@@ -578,13 +607,43 @@ def make_magnetometer_factor(
         keys.append(field_error_key)
     if axis_error_key is not None:
         keys.append(axis_error_key)
-    M = np.eye(3) if M_hi is None else np.asarray(M_hi, dtype=float)
-    return gtsam.CustomFactor(
+    M = np.array(np.eye(3) if M_hi is None else M_hi, dtype=float)  # own copy: handed out
+    return gtsam.CustomFactor(                                     # as the hard-iron Jacobian
         make_noise(np.full(3, sigma_t), robust), keys,
-        partial(magnetometer_error, np.asarray(m_b_t, dtype=float),
-                np.asarray(b_t_t, dtype=float), M, hard_iron_key is not None,
-                field_error_key is not None, has_axis_error=axis_error_key is not None),
+        partial(_magnetometer_eval, int(pose_key), hard_iron_key, field_error_key,
+                axis_error_key, tuple(np.asarray(m_b_t, dtype=float).tolist()),
+                tuple(np.asarray(b_t_t, dtype=float).tolist()), M),
     )
+
+
+def make_frozen_magnetometer_factor(
+    pose_key: int,
+    m_b_t: FloatArray,
+    b_t_t: FloatArray,
+    sigma_t: float,
+    hard_iron_t: FloatArray | None = None,
+    M_hi: FloatArray | None = None,
+    field_error_t: FloatArray | None = None,
+    robust: RobustKernel = None,
+) -> gtsam.NoiseModelFactor:
+    """:func:`magnetometer_error` with the hard iron ``b_hi`` and the field error ``db_t``
+    held at given values, as the native ``gtsam.MagPoseFactorPose3`` on the pose alone.
+
+    GTSAM's model ``h(pose) = s C_tb^T d + bias`` with the field's magnitude ``s`` and
+    direction ``d`` from ``b_t + db_t`` and ``bias = M b_hi``: the error
+    ``C_tb^T (b_t + db_t) + M b_hi - m_b`` and its pose Jacobian ``[skew(C_tb^T (b_t +
+    db_t)), 0]`` are those of :func:`magnetometer_error` (tested). No axis-error form.
+    """
+    b = np.asarray(b_t_t, dtype=float).copy()
+    if field_error_t is not None:
+        b = b + np.asarray(field_error_t, dtype=float)
+    bias = np.zeros(3)
+    if hard_iron_t is not None:
+        M = np.eye(3) if M_hi is None else np.asarray(M_hi, dtype=float)
+        bias = M @ np.asarray(hard_iron_t, dtype=float)
+    s = float(np.linalg.norm(b))
+    return gtsam.MagPoseFactorPose3(pose_key, np.asarray(m_b_t, dtype=float), s, b / s, bias,
+                                    make_noise(np.full(3, sigma_t), robust))
 
 
 def make_gauss_markov_velocity_factor(

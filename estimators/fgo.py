@@ -141,6 +141,30 @@ def jacobian_diagonal(lin: gtsam.GaussianFactorGraph, dims: dict[int, int]
     return acc
 
 
+def _damping_groups(keys: list[int], dims: dict[int, int], scale: dict[int, FloatArray]
+                    ) -> list[tuple[list[int], FloatArray]]:
+    """The damping rows ``D`` grouped per keyframe: ``(keys, D)`` with ``keys`` a
+    keyframe's ``x, v, b`` (``D`` block-diagonal, 15 x 15) or one other key. Same rows
+    as one factor per key (the three keys share their keyframe's clique anyway, through
+    the IMU factor), a third of the factors to build and eliminate."""
+    by_index: dict[int, dict[str, int]] = {}
+    out: list[tuple[list[int], FloatArray]] = []
+    for k in keys:
+        sym = gtsam.Symbol(k)
+        c = chr(sym.chr())
+        if c in "xvb":
+            by_index.setdefault(int(sym.index()), {})[c] = k
+        else:
+            out.append(([k], np.diag(scale[k])))
+    for trio in by_index.values():
+        if len(trio) != 3:
+            out.extend(([k], np.diag(scale[k])) for k in trio.values())
+            continue
+        ks = [trio["x"], trio["v"], trio["b"]]
+        out.append((ks, np.diag(np.concatenate([scale[k] for k in ks]))))
+    return out
+
+
 def solve_levenberg_marquardt(
     graph: gtsam.NonlinearFactorGraph,
     values: gtsam.Values,
@@ -178,7 +202,10 @@ def solve_levenberg_marquardt(
 
     ``linear_solver="cholesky"`` solves each damped step by multifrontal Cholesky
     (gtsam's default ``EliminatePreferCholesky``) and falls back to QR for that step when
-    Cholesky reports an indeterminate system; ``"qr"`` always uses QR. The damping rows
+    Cholesky reports an indeterminate system, and for every later step of the solve damped
+    no more than that one (less damping only worsens the conditioning; measured: the
+    identity-damped initialisation chunks failed Cholesky at 10 of 11 steps, each failure
+    costing 1.4 ms before the 2.4 ms QR step); ``"qr"`` always uses QR. The damping rows
     make every step's system positive definite, and measured on the paper-part hour the
     Cholesky steps equal the QR steps to 6e-8 m / 3e-9 m/s at ``lambda = 1e-3`` (3.5e-5
     m/s at ``1e-7``) in 150 instead of 220 ms. Undamped (the marginals), Cholesky fails
@@ -199,14 +226,30 @@ def solve_levenberg_marquardt(
     scale: dict[int, FloatArray] = {}
     damping: dict[float, gtsam.GaussianFactorGraph] = {}
 
+    groups: list[tuple[list[int], FloatArray]] = []  # damping rows: one factor per keyframe
+
     def damped(lin: gtsam.GaussianFactorGraph, lam: float) -> gtsam.GaussianFactorGraph:
         d = damping.get(lam)
         if d is None:  # lambda takes few distinct values (powers of ten): build once each
+            if not groups:
+                groups.extend(_damping_groups(keys, dims, scale))
             d = gtsam.GaussianFactorGraph()
             s = math.sqrt(lam)
-            for k in keys:
-                n = dims[k]
-                d.add(gtsam.JacobianFactor(k, np.diag(s * scale[k]), zeros[n], unit[n]))
+            for ks, D in groups:
+                n = D.shape[0]
+                z = zeros.get(n)
+                if z is None:
+                    z = zeros[n] = np.zeros(n)
+                u = unit.get(n)
+                if u is None:
+                    u = unit[n] = gtsam.noiseModel.Unit.Create(n)
+                if len(ks) == 1:
+                    d.add(gtsam.JacobianFactor(ks[0], s * D, z, u))
+                else:
+                    d.add(gtsam.JacobianFactor(ks[0], s * D[:, :dims[ks[0]]], ks[1],
+                                               s * D[:, dims[ks[0]]:dims[ks[0]] + dims[ks[1]]],
+                                               ks[2], s * D[:, dims[ks[0]] + dims[ks[1]]:],
+                                               z, u))
             damping[lam] = d
         out = gtsam.GaussianFactorGraph()  # shares the factors (elimination copies them)
         out.push_back(lin)
@@ -217,6 +260,7 @@ def solve_levenberg_marquardt(
     it = 0
     trials = 0
     qr_fallbacks = 0
+    qr_below = 0.0  # Cholesky failed at this lambda: QR at once for lambda <= it
     for it in range(1, max_iterations + 1):
         lin = graph.linearize(values)
         if ordering is None:
@@ -235,11 +279,12 @@ def solve_levenberg_marquardt(
             trials += 1
             try:
                 system = damped(lin, lam)
-                if linear_solver == "cholesky":
+                if linear_solver == "cholesky" and lam > qr_below:
                     try:
                         delta = system.eliminateMultifrontal(ordering).optimize()
-                    except RuntimeError:  # indeterminate for Cholesky: this step by QR
-                        qr_fallbacks += 1
+                    except RuntimeError:  # indeterminate for Cholesky: this step by QR,
+                        qr_fallbacks += 1  # and every step damped no more than this one
+                        qr_below = lam
                         delta = system.eliminateMultifrontal(
                             ordering, gtsam.EliminateQR).optimize()
                 else:
@@ -809,7 +854,13 @@ class _Batch:
             return
         est, p_eval = self._initialise_best()
         t_init = time.perf_counter()
-        ordering = None  # COLAMD (faster QR than the time ordering: 0.15 s vs 0.19 s / hour)
+        # elimination order: COLAMD, computed once per solve. Measured on the paper-part
+        # hour (Cholesky): 133 ms per step, 121 ms with the time order, 89 ms with METIS
+        # nested dissection; but gtsam 4.3.0's METIS ordering corrupts the heap on a
+        # disconnected graph ("malloc(): invalid size" with a 50-variable chain plus one
+        # unconnected variable, a segfault on two components of 3 and 1 variables), and
+        # nothing here guarantees a connected graph in every flight: not used
+        ordering = None
         # a few iterations bring the positions near the solution; gravity and the model
         # field are then re-evaluated there and the same solve continues (one refresh
         # costs no separate convergence tail)
@@ -892,25 +943,44 @@ class _Batch:
             o.push_back(k)
         return o
 
-    def _subgraph(self, a: int, b: int, est: gtsam.Values, by_hi: dict[int, list[int]]
+    def _subgraph(self, a: int, b: int, est: gtsam.Values, by_hi: dict[int, list[int]],
+                  rec_of: dict[int, MeasurementRecord] | None = None
                   ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
         """Factors within keyframes a..b (+ flight-constant priors for the first chunk),
-        anchored at keyframe a (and the flight constants) by tight priors when a > 0."""
+        anchored at keyframe a (and the flight constants) by tight priors when a > 0.
+
+        When a > 0 the flight constants are held anyway: a measurement with a frozen form
+        (``MeasurementRecord.freeze``, graph index -> record in ``rec_of``) enters in that
+        form, and when no factor left needs a flight constant, the constants leave the
+        chunk altogether (no variable, no prior). Same solution (the priors held them to
+        1e-12), no Python factor call: a third less time per initialisation."""
         g = gtsam.NonlinearFactorGraph()
+        glob = set(self.b.global_keys())
+        needs_globals = a == 0
         for k in range(a, b + 1):
             for i in by_hi.get(k, ()):
-                if self.span[i][0] >= a:
-                    g.add(self.graph.at(i))
+                if self.span[i][0] < a:
+                    continue
+                r = rec_of.get(i) if (a > 0 and rec_of is not None) else None
+                if r is not None and r.freeze is not None and r.p_t is not None:
+                    g.add(r.freeze(r.scale, r.p_t, est))
+                    continue
+                f = self.graph.at(i)
+                if not needs_globals and glob and any(int(key) in glob for key in f.keys()):
+                    needs_globals = True
+                g.add(f)
         if a == 0:
             for i in by_hi.get(-1, ()):
                 g.add(self.graph.at(i))
         vals = gtsam.Values()
         for k in range(a, b + 1):
             kf = self.kfs[k]
-            for key in (kf.x, kf.v, kf.b):
+            vals.insert(kf.x, est.atPose3(kf.x))
+            vals.insert(kf.v, est.atVector(kf.v))
+            vals.insert(kf.b, est.atConstantBias(kf.b))
+        if needs_globals:
+            for key in self.b.global_keys():
                 _copy_value(vals, est, key)
-        for key in self.b.global_keys():
-            _copy_value(vals, est, key)
         if a > 0:
             # hold the previous chunk's last keyframe (and the flight constants) fixed:
             # the priors are far tighter than one IMU interval (~1 mm, 0.1 mrad), so the
@@ -922,7 +992,7 @@ class _Batch:
                                           gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
             g.add(gtsam.PriorFactorConstantBias(kf.b, est.atConstantBias(kf.b),
                                                 gtsam.noiseModel.Isotropic.Sigma(6, 1e-9)))
-            for key in self.b.global_keys():
+            for key in self.b.global_keys() if needs_globals else ():
                 x = est.atVector(key)
                 g.add(gtsam.PriorFactorVector(key, x,
                                               gtsam.noiseModel.Isotropic.Sigma(len(x), 1e-12)))
@@ -964,24 +1034,26 @@ class _Batch:
                 if r.make is None:
                     continue
                 s = self.b.scale(r.kind)
-                r.factor = r.make(s, np.asarray(est.atPose3(X(r.keyframe)).translation()))
+                r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
+                r.factor = r.make(s, r.p_t)
                 r.scale = s
                 self.graph.replace(i, r.factor)
 
     # -- initialisation: identity or Marquardt damping, chosen by the objective ----------------
-    def _state(self) -> tuple[list[tuple[gtsam.NoiseModelFactor, float]], dict[int, FloatArray],
-                              dict[str, Any]]:
+    def _state(self) -> tuple[list[tuple[gtsam.NoiseModelFactor, float, FloatArray | None]],
+                              dict[int, FloatArray], dict[str, Any]]:
         """What an initialisation changes: measurement factors and their scales, the
         per-interval gravity, the adaptive-noise state."""
-        return ([(r.factor, r.scale) for _, r in self.records],
+        return ([(r.factor, r.scale, r.p_t) for _, r in self.records],
                 {k: np.array(p.n_gravity) for k, (_, p) in self.imu.items()},
                 copy.deepcopy(self.b.adaptive))
 
-    def _set_state(self, state: tuple[list[tuple[gtsam.NoiseModelFactor, float]],
+    def _set_state(self, state: tuple[list[tuple[gtsam.NoiseModelFactor, float,
+                                                 FloatArray | None]],
                                       dict[int, FloatArray], dict[str, Any]]) -> None:
         facs, grav, adaptive = state
-        for (i, r), (f, sc) in zip(self.records, facs, strict=True):
-            r.factor, r.scale = f, sc
+        for (i, r), (f, sc, p) in zip(self.records, facs, strict=True):
+            r.factor, r.scale, r.p_t = f, sc, p
             self.graph.replace(i, f)
         for k, g in grav.items():
             self.imu[k][1].n_gravity = g
@@ -1064,6 +1136,7 @@ class _Batch:
         by_kf: dict[int, list[int]] = {}
         for j, (_, r) in enumerate(self.records):
             by_kf.setdefault(r.keyframe, []).append(j)
+        rec_of = {i: r for i, r in self.records}
         counts = {"chunks": 0, "stalled_chunks": 0, "lm_iterations": 0, "qr_fallbacks": 0}
         overlap = max(0, self.cfg.batch_chunk_overlap)
         done = -1
@@ -1073,7 +1146,7 @@ class _Batch:
             if done >= 0:
                 self._repredict(est, done + 1, end)
             self._remake(est, done + 1, end, by_kf)
-            g, vals = self._subgraph(a, end, est, by_hi)
+            g, vals = self._subgraph(a, end, est, by_hi, rec_of)
             sol, info = solve_levenberg_marquardt(
                 g, vals, self.cfg.batch_chunk_iterations, rel_tol=1e-4, scaling=scaling)
             counts["lm_iterations"] += int(info["iterations"])
@@ -1099,7 +1172,8 @@ class _Batch:
         for i, r in self.records:
             if r.make is None:
                 continue
-            r.factor = r.make(r.scale, np.asarray(est.atPose3(X(r.keyframe)).translation()))
+            r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
+            r.factor = r.make(r.scale, r.p_t)
             self.graph.replace(i, r.factor)
         return {kf.index: np.asarray(est.atPose3(kf.x).translation()) for kf in self.kfs}
 

@@ -74,7 +74,7 @@ import math
 from collections import OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import gtsam
 import numpy as np
@@ -546,7 +546,15 @@ class MeasurementRecord:
 
     ``make(scale, p_t)`` returns the factor with sigma ``scale * nominal`` and any
     position-dependent model (field, gravity-free) evaluated at ``p_t``; ``nominal_sigma``
-    is the per-row sigma the adaptive scale refers to.
+    is the per-row sigma the adaptive scale refers to; ``p_t`` is the position the current
+    ``factor`` was made at (None: made by no ``make``).
+
+    ``freeze(scale, p_t, values)``, for a factor on flight constants (the magnetometer's
+    hard iron and field error), returns the same measurement with those constants held at
+    their values in ``values`` and their keys dropped, as a native GTSAM factor: equal
+    error and pose Jacobian, no Python call per linearisation. The batch initialisation
+    solves its later chunks with the constants held (:meth:`inswind.estimators.fgo.
+    _BatchEngine._subgraph`). None: no such form (``make`` is then used as is).
     """
 
     kind: str
@@ -556,6 +564,8 @@ class MeasurementRecord:
     make: Callable[[float, FloatArray], gtsam.NoiseModelFactor] | None = None
     scale: float = 1.0
     project: Callable[[gtsam.NoiseModelFactor], FloatArray] | None = None
+    p_t: FloatArray | None = None
+    freeze: Callable[[float, FloatArray, gtsam.Values], gtsam.NoiseModelFactor] | None = None
 
     def whitened_residual(self, values: gtsam.Values) -> FloatArray:
         """Unwhitened error at ``values`` divided by the nominal sigma (dimensionless).
@@ -643,11 +653,13 @@ class AdaptiveNoise:
         self._r: deque[float] = deque(maxlen=window)
         self._min = min_samples
         self._lo, self._hi = bounds
+        self._scale: float | None = None  # the last median, until the next add
 
     def add(self, whitened: FloatArray) -> None:
         for r in np.abs(np.atleast_1d(whitened)).tolist():
             if math.isfinite(r):
                 self._r.append(r)
+                self._scale = None
 
     @property
     def n(self) -> int:
@@ -657,8 +669,10 @@ class AdaptiveNoise:
     def scale(self) -> float:
         if len(self._r) < self._min:
             return 1.0
-        s = 1.4826 * float(np.median(np.fromiter(self._r, dtype=float)))
-        return min(max(s, self._lo), self._hi)
+        if self._scale is None:
+            s = 1.4826 * float(np.median(np.fromiter(self._r, dtype=float)))
+            self._scale = min(max(s, self._lo), self._hi)
+        return self._scale
 
 
 class FieldCache:
@@ -667,7 +681,8 @@ class FieldCache:
     ``b_t(p_t)`` interpolates :func:`inswind.models.geomagnetic.field_t` evaluated at the
     eight lattice nodes around ``p_t``; nodes are ``cell_h_m`` (5 km) apart horizontally
     and ``cell_v_m`` (5 km) vertically, each evaluated once and kept in a least-recently
-    used cache of at most ``max_nodes`` (1024 nodes, ~0.4 MB).
+    used cache of at most ``max_nodes`` (1024 nodes, ~0.4 MB), the corners of the last
+    ``max_nodes / 8`` cells used kept stacked beside them (~0.1 MB).
 
     Accuracy: the main field is smooth on these scales (WMM's shortest wavelength, degree
     12, is ~3000 km; for a dipole the second derivative is ``~12 B / r^2`` radially, so
@@ -714,6 +729,11 @@ class FieldCache:
         self._cell = (float(cell_h_m), float(cell_h_m), float(cell_v_m))
         self._nodes: OrderedDict[tuple[int, int, int], FloatArray] = OrderedDict()
         self._max = max(8, int(max_nodes))
+        # the eight corners of recently used cells, stacked (8, 3): one lookup and one
+        # product per evaluation instead of eight node lookups (the batch evaluates the
+        # field ~7000 times per initialisation pass)
+        self._cells: OrderedDict[tuple[int, int, int], FloatArray] = OrderedDict()
+        self._max_cells = max(1, self._max // 8)
         self._model = model
         self._lattice_m = float(lattice_m)
         self.evaluations = 0
@@ -751,19 +771,23 @@ class FieldCache:
             o = self._o
             return np.asarray(geomagnetic.field_t(p, o.lat0_rad, o.lon0_rad, o.h0_m,
                                                   self._year), dtype=float)
-        q = [float(p[i]) / self._cell[i] for i in range(3)]
-        i0 = [math.floor(c) for c in q]
-        f = [c - i for c, i in zip(q, i0, strict=True)]
-        out = np.zeros(3)
-        for dx in (0, 1):
-            wx = f[0] if dx else 1.0 - f[0]
-            for dy in (0, 1):
-                wy = f[1] if dy else 1.0 - f[1]
-                for dz in (0, 1):
-                    w = wx * wy * (f[2] if dz else 1.0 - f[2])
-                    if w != 0.0:
-                        out += w * self._node((i0[0] + dx, i0[1] + dy, i0[2] + dz))
-        return out
+        x, y, z = p.tolist()
+        qx, qy, qz = x / self._cell[0], y / self._cell[1], z / self._cell[2]
+        ix, iy, iz = math.floor(qx), math.floor(qy), math.floor(qz)
+        fx, fy, fz = qx - ix, qy - iy, qz - iz
+        cell = self._cells.get((ix, iy, iz))
+        if cell is None:
+            cell = np.array([self._node((ix + dx, iy + dy, iz + dz))
+                             for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])
+            self._cells[(ix, iy, iz)] = cell
+            if len(self._cells) > self._max_cells:
+                self._cells.popitem(last=False)
+        else:
+            self._cells.move_to_end((ix, iy, iz))
+        gx, gy, gz = 1.0 - fx, 1.0 - fy, 1.0 - fz
+        w = np.array([gx * gy * gz, gx * gy * fz, gx * fy * gz, gx * fy * fz,
+                      fx * gy * gz, fx * gy * fz, fx * fy * gz, fx * fy * fz])
+        return w @ cell  # type: ignore[no-any-return]
 
 
 # --- built-in measurement factories --------------------------------------------------------
@@ -850,14 +874,29 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     hi = HARD_IRON_KEY if cfg.estimate_hard_iron else None
     fe = FIELD_ERROR_KEY if cfg.estimate_field_error else None
     key, robust, field_ = kf.x, cfg.robust_kernel, ctx.field
+    memo: list[Any] = [None, None]  # the last (position, field): freeze follows make
+
+    def field_at(p_t: FloatArray) -> FloatArray:
+        p = tuple(float(c) for c in p_t)
+        if memo[0] != p:
+            memo[0], memo[1] = p, field_.b_t(p_t)
+        return memo[1]  # type: ignore[no-any-return]
 
     def make(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
-        return fac.make_magnetometer_factor(key, m_b, field_.b_t(p_t), sigma * scale,
+        return fac.make_magnetometer_factor(key, m_b, field_at(p_t), sigma * scale,
                                             hard_iron_key=hi, M_hi=M, field_error_key=fe,
                                             robust=robust, axis_error_key=ax)
 
+    def freeze(scale: float, p_t: FloatArray, values: gtsam.Values) -> gtsam.NoiseModelFactor:
+        return fac.make_frozen_magnetometer_factor(
+            key, m_b, field_at(p_t), sigma * scale,
+            hard_iron_t=None if hi is None else values.atVector(hi), M_hi=M,
+            field_error_t=None if fe is None else values.atVector(fe), robust=robust)
+
     s = ctx.scale("mag")
-    return [MeasurementRecord("mag", kf.index, make(s, ctx.p_t_est), np.full(3, sigma), make, s)]
+    p0 = np.asarray(ctx.p_t_est, dtype=float)
+    return [MeasurementRecord("mag", kf.index, make(s, p0), np.full(3, sigma), make, s,
+                              p_t=p0, freeze=None if ax is not None else freeze)]
 
 
 @register_measurement("gnss_velocity")

@@ -453,3 +453,84 @@ def test_ground_tracking_angles_pin_the_wind() -> None:
     assert errs[3][0] < 1.0, errs
     assert errs[2][0] > 5.0, errs
     assert errs[3][1] >= 0.9, errs
+
+
+# --- the Python Levenberg-Marquardt driver ---------------------------------------------------
+def _lm_problem() -> tuple[object, object, dict[int, np.ndarray], object]:
+    """A consistent pose chain with a weighted-mean vector: closed-form solution.
+
+    x0 has a prior at P0, x1 = x0 * T01 and x2 = x1 * T12 by exact between factors, so
+    the minimum is the chain itself (zero error); the vector v0 has two priors, 1.0
+    (sigma 1) and 4.0 (sigma 2) per axis: its minimum is the inverse-variance mean,
+    (1 / 1 + 4 / 4) / (1 / 1 + 1 / 4) = 1.6.
+    """
+    import gtsam
+
+    P0 = gtsam.Pose3(gtsam.Rot3.Ypr(0.3, -0.1, 0.2), np.array([10.0, -5.0, 2.0]))
+    T01 = gtsam.Pose3(gtsam.Rot3.Ypr(-0.5, 0.2, 0.1), np.array([1.0, 2.0, 3.0]))
+    T12 = gtsam.Pose3(gtsam.Rot3.Ypr(0.9, 0.0, -0.3), np.array([-4.0, 0.5, 1.0]))
+    x = [int(gtsam.symbol("x", i)) for i in range(3)]
+    v = int(gtsam.symbol("v", 0))
+    g = gtsam.NonlinearFactorGraph()
+    g.add(gtsam.PriorFactorPose3(x[0], P0, gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
+    g.add(gtsam.BetweenFactorPose3(x[0], x[1], T01, gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+    g.add(gtsam.BetweenFactorPose3(x[1], x[2], T12, gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+    g.add(gtsam.PriorFactorVector(v, np.full(3, 1.0), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+    g.add(gtsam.PriorFactorVector(v, np.full(3, 4.0), gtsam.noiseModel.Isotropic.Sigma(3, 2.0)))
+    init = gtsam.Values()
+    off = gtsam.Pose3(gtsam.Rot3.Ypr(0.2, 0.2, -0.2), np.array([3.0, -2.0, 1.0]))
+    init.insert(x[0], P0.compose(off))
+    init.insert(x[1], P0.compose(T01))
+    init.insert(x[2], P0)
+    init.insert(v, np.zeros(3))
+    truth = {x[0]: P0.matrix(), x[1]: P0.compose(T01).matrix(),
+             x[2]: P0.compose(T01).compose(T12).matrix()}
+    return g, init, truth, v
+
+
+@pytest.mark.parametrize("linear_solver", ["cholesky", "qr"])
+@pytest.mark.parametrize("scaling", ["identity", "marquardt"])
+def test_levenberg_marquardt_closed_form(linear_solver, scaling) -> None:
+    from inswind.estimators.fgo import solve_levenberg_marquardt
+
+    g, init, truth, v = _lm_problem()
+    sol, info = solve_levenberg_marquardt(g, init, 50, rel_tol=1e-12, abs_tol=1e-14,
+                                          linear_solver=linear_solver,
+                                          scaling=scaling)
+    for k, T in truth.items():
+        np.testing.assert_allclose(sol.atPose3(k).matrix(), T, atol=1e-7)
+    np.testing.assert_allclose(sol.atVector(v), 1.6, atol=1e-9)
+    assert info["error"] < info["error0"]
+    assert info["error"] == pytest.approx(0.5 * 3 * (0.6**2 + (2.4 / 2.0) ** 2), rel=1e-9)
+
+
+def test_batch_chunks_with_frozen_constants_match_held_priors(synthetic, monkeypatch) -> None:
+    """Later initialisation chunks hold the flight constants; the magnetometer factors
+    then enter as native factors without them (``MeasurementRecord.freeze``). Same
+    winds as holding the constants by tight priors on the Python factors."""
+    from inswind.estimators import fgo as fgo_mod
+
+    frames, _, _ = synthetic
+
+    def run() -> FlightProfile:
+        est = FactorGraphEstimator(FactorGraphConfig(
+            calibration="none", sensor_suite="navigation", mode="batch"))
+        for f in frames:
+            est.push(f)
+        return est.finish()
+
+    made = []
+    make = graph_mod.fac.make_frozen_magnetometer_factor
+    monkeypatch.setattr(graph_mod.fac, "make_frozen_magnetometer_factor",
+                        lambda *a, **k: made.append(1) or make(*a, **k))
+    frozen = run()
+    assert len(made) > 100  # the native form was used
+    original = fgo_mod._Batch._subgraph
+    monkeypatch.setattr(fgo_mod._Batch, "_subgraph",
+                        lambda self, a, b, est, by_hi, rec_of=None: original(self, a, b, est,
+                                                                             by_hi, None))
+    held = run()
+    assert frozen.diagnostics["batch_init_scaling"] == held.diagnostics["batch_init_scaling"]
+    assert len(frozen.layers) == len(held.layers) > 0
+    for a, b in zip(frozen.layers, held.layers, strict=True):
+        assert abs(a.u_mps - b.u_mps) < 1e-6 and abs(a.v_mps - b.v_mps) < 1e-6
