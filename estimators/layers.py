@@ -60,12 +60,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from inswind.estimators.base import LayerKind, LayerWind, Quality
+from inswind.models.balloon import DEFAULT_DRAG_TAU_S
 from inswind.models.wind import speed_dir_from_uv
 
 __all__ = [
     "WMO_STANDARD_LEVELS_PA",
     "LayerConfig",
     "LayerBuilder",
+    "SondeAirModel",
+    "sonde_air_variance",
     "wind_speed_direction",
     "speed_direction_sigmas",
     "quality_from_sigmas",
@@ -81,6 +84,110 @@ LayerCovariance = Callable[[int, int], np.ndarray]
 
 # Bound on the samples kept for level windows (a sonde floating for hours at 10 Hz).
 _RECENT_MAX = 50_000
+
+
+@dataclass(frozen=True)
+class SondeAirModel:
+    """How far a layer-mean sonde velocity departs from the layer-mean air (the wind).
+
+    The balloon drifts with the air at its own height ``h + L`` (``L`` the suspension
+    line; the sonde hangs below), lagging it by its drag response time ``tau``
+    (:func:`inswind.models.balloon.balloon_drag_time_constant_s`): ``v_b ~ W(h + L) -
+    tau w W'`` for an ascent rate ``w`` and shear ``W' = dW/dz``. The sonde's mean
+    velocity is the balloon's, so over a layer, per horizontal component::
+
+        sonde - air = (L - tau w) W'_layer          W'_layer = (W(top) - W(bottom)) / dz
+
+    a bias within the layer, random from layer to layer with the rms ``shear_rms_per_s``
+    of ``W'_layer``. On top of it, the swing (speed rms ``s``, period
+    ``2 pi sqrt(L / g0)``, angular frequency ``omega``) leaves a residual in a mean over
+    ``T`` seconds; for a sinusoid of random phase its variance is ``(s / (omega T))^2
+    2 sin^2(omega T / 2)`` per component, taken at its average over the period scatter,
+    ``(s / (omega T))^2``, and never more than the swing's own per-component variance
+    ``s^2 / 2`` (a layer of one sample holds the whole swing). Hence per component::
+
+        var = ((L - tau w) shear_rms)^2 + (s^2 / 2) min(1, 2 / (omega T)^2)
+
+    with ``w`` and ``T`` the layer's own ascent rate (height span of its samples over their
+    time span) and duration. Values: ``L`` = 30 m
+    and ``s`` = 1.5 m/s (the flight model's defaults, :class:`inswind.models.balloon.
+    FlightConfig`), ``tau`` 1.3 s; ``shear_rms_per_s`` = 0.015 s^-1: the rms of 300 m
+    layer differences per component from the Lindenberg GRUAN RS41 1 s product
+    [GRUAN-GDP-LIN] (0.009 u, 0.020 v, surface to 30 km; the UWyo significant-level
+    soundings in ../shared give 0.007-0.008, smoothed by their coarse levels;
+    ``tests/test_layers.py`` recomputes both). A 300 m layer at 5 m/s: sigma 0.35 m/s
+    from the offset, 0.04 m/s from the swing.
+
+    Adaptive shear: ``shear_rms_per_s`` is the prior; the layer builder updates it with
+    the flight's own height layers (:class:`_ShearTracker`): each pair of consecutive
+    layers whose 1-sigma is at most ``good_sigma_mps`` contributes ``d^2 - n`` per
+    component (``d`` their difference over their height separation, ``n`` its noise
+    variance from their covariances, floored at 0), the last ``shear_window_layers``
+    pairs averaged with the prior weighted as ``shear_prior_layers`` pairs. Only a
+    well-measured flight (tracking, GNSS) moves it; an INS-only flight keeps the prior.
+
+    Stated simplifications: the shear estimate is a running rms over a few km, not each
+    layer's own; the line is taken straight below the balloon; ``L`` and ``s`` belong to
+    the sounding system and must be set for it.
+    """
+
+    line_length_m: float = 30.0
+    drag_tau_s: float = DEFAULT_DRAG_TAU_S
+    shear_rms_per_s: float = 0.015
+    swing_speed_rms_mps: float = 1.5
+    shear_window_layers: int = 10
+    shear_prior_layers: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not (self.line_length_m > 0.0 and self.drag_tau_s >= 0.0
+                and self.shear_rms_per_s >= 0.0 and self.swing_speed_rms_mps >= 0.0
+                and self.shear_window_layers >= 0 and self.shear_prior_layers > 0.0):
+            raise ValueError("SondeAirModel: need line_length_m > 0, "
+                             "shear_prior_layers > 0 and the rest >= 0")
+
+
+class _ShearTracker:
+    """Running per-component rms of the layer-to-layer wind shear (1/s), see
+    :class:`SondeAirModel` (internal to :class:`LayerBuilder`)."""
+
+    def __init__(self, model: SondeAirModel, good_sigma_mps: float) -> None:
+        self._m = model
+        self._good_var = good_sigma_mps**2
+        self._prev: tuple[float, float, np.ndarray, float] | None = None
+        self._sq: deque[float] = deque(maxlen=max(2 * model.shear_window_layers, 1))
+
+    def update(self, u: float, v: float, P: np.ndarray, z_mid_m: float) -> None:
+        """Feed one completed height layer (mean wind, its covariance, mid height)."""
+        prev, self._prev = self._prev, (u, v, P, z_mid_m)
+        if prev is None or self._m.shear_window_layers == 0:
+            return
+        u0, v0, P0, z0 = prev
+        dz = z_mid_m - z0
+        if not dz > 0.0 or max(P0[0, 0], P0[1, 1], P[0, 0], P[1, 1]) > self._good_var:
+            return
+        for i, d in ((0, u - u0), (1, v - v0)):
+            self._sq.append(max((d * d - (P[i, i] + P0[i, i])) / (dz * dz), 0.0))
+
+    @property
+    def rms_per_s(self) -> float:
+        w = 2.0 * self._m.shear_prior_layers  # component samples
+        return math.sqrt((w * self._m.shear_rms_per_s**2 + sum(self._sq))
+                         / (w + len(self._sq)))
+
+
+def sonde_air_variance(model: SondeAirModel, ascent_mps: float, duration_s: float,
+                       shear_rms_per_s: float | None = None) -> float:
+    """Per-component variance (m^2/s^2) of layer-mean sonde minus layer-mean air
+    (:class:`SondeAirModel`) for a layer flown at ``ascent_mps`` in ``duration_s`` (the
+    layer builder takes both from the layer's samples), with the model's shear rms or
+    ``shear_rms_per_s``."""
+    T = max(float(duration_s), 1.0)
+    w = abs(float(ascent_mps))
+    shear = model.shear_rms_per_s if shear_rms_per_s is None else float(shear_rms_per_s)
+    offset = (model.line_length_m - model.drag_tau_s * w) * shear
+    omega = math.sqrt(9.80665 / model.line_length_m)
+    swing_var = 0.5 * model.swing_speed_rms_mps**2 * min(1.0, 2.0 / (omega * T) ** 2)
+    return offset * offset + swing_var
 
 
 @dataclass(frozen=True)
@@ -114,6 +221,10 @@ class LayerConfig:
         NEES <= 4 < 5.99), and its quality is then ``unusable`` (not hidden). None: off.
         Measured why it is needed: an uncalibrated paper-part sonde's live factor graph
         reached ~10 km/s with a reported 1-sigma of ~20 m/s (README "Results").
+    sonde_air : SondeAirModel or None
+        The sonde's departure from the air it is meant to measure, added to every layer's
+        covariance (:func:`sonde_air_variance`). None: the published sigma covers the
+        sonde's own layer-mean velocity only.
     """
 
     thickness_m: float = 300.0
@@ -124,6 +235,7 @@ class LayerConfig:
     descent_tolerance_m: float = 100.0
     level_max_span_s: float = 600.0
     implausible_speed_mps: float | None = 150.0
+    sonde_air: SondeAirModel | None = field(default_factory=lambda: SondeAirModel())
 
     def __post_init__(self) -> None:
         if not self.thickness_m > 0.0:
@@ -202,11 +314,17 @@ class _Acc:
     t_last_ns: int = 0
     p_first_pa: float = math.nan
     p_last_pa: float = math.nan
+    z_min_m: float = math.inf
+    z_max_m: float = -math.inf
 
-    def add(self, t_ns: int, p_pa: float, u: float, v: float, cov: np.ndarray | None) -> None:
+    def add(self, t_ns: int, p_pa: float, u: float, v: float, cov: np.ndarray | None,
+            z_m: float = math.nan) -> None:
         if self.n == 0:
             self.t_first_ns = t_ns
             self.p_first_pa = p_pa
+        if math.isfinite(z_m):
+            self.z_min_m = min(self.z_min_m, z_m)
+            self.z_max_m = max(self.z_max_m, z_m)
         self.n += 1
         self.su += u
         self.sv += v
@@ -265,6 +383,8 @@ class LayerBuilder:
         self._layer_cov = layer_covariance
         self._layers: list[LayerWind] = []
         self._levels: list[LayerWind] = []
+        self._shear = (None if config.sonde_air is None
+                       else _ShearTracker(config.sonde_air, config.good_sigma_mps))
         # height layers
         self._k_open = 0
         self._acc = _Acc()
@@ -380,7 +500,7 @@ class LayerBuilder:
             self._k_open = k
             self._acc = _Acc()
             self._p_bottom_open = _interp_lnp(prev.z_m, prev.p_pa, s.z_m, s.p_pa, bottom_new)
-        self._acc.add(s.t_ns, s.p_pa, s.u, s.v, s.cov)
+        self._acc.add(s.t_ns, s.p_pa, s.u, s.v, s.cov, s.z_m)
         return out
 
     def _emit_height(self, k: int, acc: _Acc, p_bottom: float, p_top: float) -> LayerWind:
@@ -440,7 +560,7 @@ class LayerBuilder:
         p_lo = math.inf
         for r in self._recent:
             if abs(r.z_m - z_level) <= half:
-                acc.add(r.t_ns, r.p_pa, r.u, r.v, r.cov)
+                acc.add(r.t_ns, r.p_pa, r.u, r.v, r.cov, r.z_m)
                 p_hi = max(p_hi, r.p_pa)
                 p_lo = min(p_lo, r.p_pa)
         if acc.n == 0:
@@ -474,6 +594,14 @@ class LayerBuilder:
             P = None
         else:
             P = acc.scov / acc.n
+        sa = self._cfg.sonde_air
+        if P is not None and sa is not None and self._shear is not None:
+            if kind == "height":
+                self._shear.update(u, v, P, 0.5 * (z_bottom + z_top))
+            T = (acc.t_last_ns - acc.t_first_ns) / 1e9
+            w = (acc.z_max_m - acc.z_min_m) / T if T > 0.0 and acc.z_max_m >= acc.z_min_m \
+                else 0.0
+            P = P + sonde_air_variance(sa, w, T, self._shear.rms_per_s) * np.eye(2)
         limit = self._cfg.implausible_speed_mps
         if P is not None and limit is not None and speed > limit:
             P = P + speed * speed * np.eye(2)  # diverged: see LayerConfig

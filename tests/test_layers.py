@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,7 +76,7 @@ def test_quality_flags():
 
 def test_constant_wind_layers_boundaries_counts_and_times():
     z0 = 100.0
-    b = LayerBuilder("test", LayerConfig(thickness_m=300.0), z_launch_m=z0)
+    b = LayerBuilder("test", LayerConfig(thickness_m=300.0, sonde_air=None), z_launch_m=z0)
     cov = np.diag([0.25, 0.64])
     # 5 m/s at 10 Hz: 0.5 m per sample, 600 samples per 300 m layer; 0..1500 s -> 7500 m
     done = _ascent(b, z0, 5.0, 0.1, 1500.0, (5.0, -3.0), cov)
@@ -107,7 +109,7 @@ def test_constant_wind_layers_boundaries_counts_and_times():
 
 
 def test_sample_covariance_is_averaged_not_shrunk():
-    b = LayerBuilder("test", LayerConfig(thickness_m=100.0), z_launch_m=0.0)
+    b = LayerBuilder("test", LayerConfig(thickness_m=100.0, sonde_air=None), z_launch_m=0.0)
     out = []
     # 4 samples in layer 0 with variances 1, 2, 3, 4 -> mean 2.5 (not 2.5/4)
     for i, var in enumerate([1.0, 2.0, 3.0, 4.0]):
@@ -120,7 +122,7 @@ def test_sample_covariance_is_averaged_not_shrunk():
 
 
 def test_missing_covariance_gives_no_sigma():
-    b = LayerBuilder("test", LayerConfig(thickness_m=100.0), z_launch_m=0.0)
+    b = LayerBuilder("test", LayerConfig(thickness_m=100.0, sonde_air=None), z_launch_m=0.0)
     b.add(0, 10.0, 1e5, 1.0, 2.0, np.eye(2))
     b.add(NS, 50.0, 1e5, 1.0, 2.0, None)
     (lw,) = b.add(2 * NS, 150.0, 1e5, 1.0, 2.0, None)
@@ -135,7 +137,7 @@ def test_layer_covariance_callback_replaces_default():
         calls.append((t0, t1))
         return np.diag([16.0, 1.0])
 
-    b = LayerBuilder("test", LayerConfig(thickness_m=100.0), z_launch_m=0.0,
+    b = LayerBuilder("test", LayerConfig(thickness_m=100.0, sonde_air=None), z_launch_m=0.0,
                      layer_covariance=joint)
     out = []
     for i in range(12):
@@ -151,8 +153,8 @@ def test_layer_covariance_callback_replaces_default():
 
 
 def test_dips_are_kept_descent_dropped_and_empty_layers_skipped():
-    b = LayerBuilder("test", LayerConfig(thickness_m=100.0, descent_tolerance_m=50.0),
-                     z_launch_m=0.0)
+    b = LayerBuilder("test", LayerConfig(thickness_m=100.0, descent_tolerance_m=50.0,
+                                         sonde_air=None), z_launch_m=0.0)
     zs = [10, 50, 95, 90, 99, 120, 110, 350, 360, 200, 380]  # 200 is 160 below 360: dropped
     out = []
     for i, z in enumerate(zs):
@@ -170,7 +172,7 @@ def test_dips_are_kept_descent_dropped_and_empty_layers_skipped():
 def test_pressure_levels_isothermal_slab_linear_shear():
     # isothermal atmosphere p = p0 exp(-z/H); a level p_L sits at z_L = H ln(p0/p_L)
     p0, H = 95000.0, 7500.0
-    cfg = LayerConfig(level_half_thickness_m=150.0)
+    cfg = LayerConfig(level_half_thickness_m=150.0, sonde_air=None)
     b = LayerBuilder("test", cfg, z_launch_m=0.0)
     # u linear in z: the symmetric window mean is u(z_L) exactly (up to sampling)
     done = _ascent(b, 0.0, 5.0, 0.1, 4000.0, lambda z: (0.01 * z, -2.0), np.eye(2) * 0.01,
@@ -197,7 +199,7 @@ def test_pressure_levels_isothermal_slab_linear_shear():
 
 
 def test_launch_above_a_level_skips_it():
-    cfg = LayerConfig(levels_pa=(85000.0, 70000.0))
+    cfg = LayerConfig(levels_pa=(85000.0, 70000.0), sonde_air=None)
     b = LayerBuilder("test", cfg, z_launch_m=1500.0)
     b.add(0, 1500.0, 84000.0, 1.0, 1.0, np.eye(2))
     for i in range(1, 4000):
@@ -217,7 +219,7 @@ def test_implausible_speed_layer_reports_its_divergence() -> None:
     # a layer faster than any wind on Earth (LayerConfig.implausible_speed_mps = 150 m/s)
     # gets speed^2 I added to its covariance: any true wind below 150 m/s then lies inside
     # the 95 % ellipse (NEES <= (s + 150)^2 / s^2 <= 4 < 5.991) and quality is unusable
-    cfg = LayerConfig(thickness_m=300.0)
+    cfg = LayerConfig(thickness_m=300.0, sonde_air=None)
     b = LayerBuilder("x", cfg, 0.0, lambda t0, t1: np.diag([20.0**2, 20.0**2]))
     for i in range(40):
         b.add(t_ns=i * NS, z_m=10.0 * i, p_pa=100000.0 - 100.0 * i, u_mps=8000.0,
@@ -243,7 +245,7 @@ def test_implausible_speed_layer_reports_its_divergence() -> None:
 def test_floating_at_a_level_keeps_bounded_samples() -> None:
     # a balloon floating inside the 10 hPa level window for two hours (1 Hz samples):
     # the level window keeps the last level_max_span_s (600 s) of samples, no more
-    cfg = LayerConfig(thickness_m=300.0, level_max_span_s=600.0)
+    cfg = LayerConfig(thickness_m=300.0, level_max_span_s=600.0, sonde_air=None)
     b = LayerBuilder("x", cfg, 0.0)
     z_float = 31000.0
     for i in range(7200):
@@ -256,3 +258,108 @@ def test_floating_at_a_level_keeps_bounded_samples() -> None:
     lw10 = [lw for lw in levels if lw.p_level_pa == 1000.0][0]
     assert lw10.n_samples == 601
     assert lw10.u_mps == pytest.approx((301 * 10.0 + 300 * 20.0) / 601)
+
+
+def test_sonde_air_term_closed_form() -> None:
+    """A 300 m layer flown in 60 s (5 m/s): offset (30 - 1.3 * 5) m x 0.015 s^-1 and the
+    swing residual 1.5 m/s / (omega 60 s) with omega = sqrt(9.80665 / 30) per component,
+    added to the layer covariance (so 0.5 m/s becomes sqrt(0.25 + var))."""
+    from inswind.estimators.layers import SondeAirModel, sonde_air_variance
+
+    m = SondeAirModel(line_length_m=30.0, drag_tau_s=1.3, shear_rms_per_s=0.015,
+                      swing_speed_rms_mps=1.5)
+    offset = (30.0 - 1.3 * 5.0) * 0.015  # 0.3525 m/s
+    swing = 1.5 / (math.sqrt(9.80665 / 30.0) * 60.0)  # 0.0437 m/s
+    var = sonde_air_variance(m, 5.0, 60.0)
+    assert var == pytest.approx(offset**2 + swing**2, rel=1e-12)
+    assert math.sqrt(var) == pytest.approx(0.3552, abs=5e-4)
+    # a slower ascent lags less (w tau smaller: a larger offset) and averages more swings
+    slow = ((30.0 - 1.3 * 2.5) * 0.015) ** 2 + (swing / 2.0) ** 2
+    assert sonde_air_variance(m, 2.5, 120.0) == pytest.approx(slow, rel=1e-12)
+    assert sonde_air_variance(replace(m, shear_rms_per_s=0.0), 5.0, 60.0) == pytest.approx(
+        swing**2, rel=1e-12)
+    b = LayerBuilder("x", LayerConfig(thickness_m=300.0, sonde_air=m), 0.0)
+    cov = np.diag([0.25, 0.64])
+    done = []
+    for i in range(61):  # 0..60 s at 1 Hz, 0..300 m
+        done += b.add(t_ns=i * NS, z_m=5.0 * i, p_pa=100000.0 - 50.0 * i, u_mps=5.0,
+                      v_mps=-3.0, cov_uv=cov)
+    first = [x for x in done + b.flush() if x.kind == "height"][0]
+    assert first.index == 0
+    assert first.t_end_ns - first.t_start_ns == 59 * NS  # samples 0..59 s below 300 m
+    var59 = sonde_air_variance(m, 295.0 / 59.0, 59.0)
+    assert first.sigma_u_mps == pytest.approx(math.sqrt(0.25 + var59), rel=1e-9)
+    assert first.sigma_v_mps == pytest.approx(math.sqrt(0.64 + var59), rel=1e-9)
+    # one sample holds the whole swing (1.5^2 / 2 per component) and no lag
+    assert sonde_air_variance(m, 0.0, 0.0) == pytest.approx((30.0 * 0.015) ** 2 + 1.125)
+    with pytest.raises(ValueError):
+        SondeAirModel(line_length_m=0.0)
+
+
+SOUNDINGS = Path(__file__).resolve().parents[2] / "shared" / "data" / "soundings"
+
+
+def _layer_shear_rms(z_m: np.ndarray, u: np.ndarray, v: np.ndarray) -> float:
+    ok = np.isfinite(z_m) & np.isfinite(u) & np.isfinite(v)
+    z, uu, vv = z_m[ok], u[ok], v[ok]
+    o = np.argsort(z)
+    z, uu, vv = z[o], uu[o], vv[o]
+    zz = np.arange(z[0] + 100.0, min(z[-1], 30000.0) - 300.0, 300.0)
+    d = np.concatenate([(np.interp(zz + 300.0, z, c) - np.interp(zz, z, c)) / 300.0
+                        for c in (uu, vv)])
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def test_sonde_air_shear_default_from_real_soundings() -> None:
+    """``SondeAirModel.shear_rms_per_s`` = 0.015 s^-1: the rms per component of 300 m
+    layer wind differences in the Lindenberg GRUAN 1 s product (surface to 30 km); the
+    UWyo significant-level soundings, smoothed by their coarse levels, give less."""
+    from inswind.estimators.layers import SondeAirModel
+    from inswind.models import soundings as snd
+
+    if not SOUNDINGS.is_dir():
+        pytest.skip("../shared/data/soundings not present")
+    g = snd.parse_gruan_csv((SOUNDINGS / "gruan_RS41-GDP1_LIN_20170303T1200_1s.csv")
+                            .read_text())
+    rms = _layer_shear_rms(np.asarray(g.h_geop_m, float), np.asarray(g.u_mps, float),
+                           np.asarray(g.v_mps, float))
+    assert rms == pytest.approx(SondeAirModel().shear_rms_per_s, abs=0.001)
+    for name in ("uwyo_72357_OUN_2023052212.csv", "uwyo_72681_BOI_2010120912.csv",
+                 "uwyo_82244_Santarem_2012010100.csv"):
+        u = snd.parse_uwyo_csv((SOUNDINGS / name).read_text())
+        r = _layer_shear_rms(np.asarray(u.h_geop_m, float), np.asarray(u.u_mps, float),
+                             np.asarray(u.v_mps, float))
+        assert 0.005 < r < rms
+
+
+def test_sonde_air_shear_adapts_to_well_measured_layers() -> None:
+    """A linear shear u = s z, v = -s z (s = 0.004 1/s) measured with zero noise: each
+    pair of layers contributes s^2 per component, averaged with the prior (0.015 1/s,
+    weight 2 layers = 4 component samples) over the last 10 pairs (20 samples). The same
+    flight with 2 m/s layer sigmas (an INS-only flight) keeps the prior."""
+    from inswind.estimators.layers import SondeAirModel, sonde_air_variance
+
+    m = SondeAirModel()
+    s = 0.004
+
+    def fly(sigma: float) -> list:
+        b = LayerBuilder("x", LayerConfig(thickness_m=300.0, sonde_air=m), 0.0)
+        out = []
+        for i in range(25 * 60 + 1):  # 1 Hz at 5 m/s: 25 layers of 300 m
+            z = 5.0 * i
+            out += b.add(t_ns=i * NS, z_m=z, p_pa=100000.0 * math.exp(-z / 8000.0),
+                         u_mps=s * z, v_mps=-s * z, cov_uv=np.eye(2) * sigma**2)
+        return [x for x in out if x.kind == "height"]
+
+    layers = fly(0.0)
+    assert len(layers) == 25
+    shear = math.sqrt((4 * 0.015**2 + 20 * s**2) / 24)  # after >= 11 pairs
+    lw = layers[-1]
+    w = (lw.n_samples - 1) * 5.0 / ((lw.t_end_ns - lw.t_start_ns) / NS)
+    var = sonde_air_variance(m, w, (lw.t_end_ns - lw.t_start_ns) / NS, shear)
+    assert lw.sigma_u_mps == pytest.approx(math.sqrt(var), rel=1e-9)
+    first = layers[0]  # no pair yet: the prior
+    var0 = sonde_air_variance(m, w, (first.t_end_ns - first.t_start_ns) / NS)
+    assert first.sigma_u_mps == pytest.approx(math.sqrt(var0), rel=1e-9)
+    noisy = fly(2.0)[-1]
+    assert noisy.sigma_u_mps == pytest.approx(math.sqrt(4.0 + var0), rel=1e-9)

@@ -27,6 +27,7 @@ from inswind.estimators.ins_covariance import (
     InsErrorSpec,
     initial_covariance,
 )
+from inswind.estimators.layers import LayerConfig
 from inswind.estimators.raw_ins import RawInsConfig, RawInsEstimator
 from inswind.estimators.strapdown import FrameSums, Strapdown, coarse_alignment
 from inswind.models import atmosphere, earth, geomagnetic, onboard, sensors
@@ -173,8 +174,9 @@ def test_protocol_and_config():
 
 def test_noise_free_flight_recovers_wind(flight):
     frames, truth = flight
+    # the sonde-minus-air term (LayerConfig.sonde_air) is off: this pins the INS's own sigma
     cfg = RawInsConfig(calibration="ground_calibrated", sensor_suite=IDEAL,
-                       declination_sigma_rad=0.0)
+                       declination_sigma_rad=0.0, layer=LayerConfig(sonde_air=None))
     est, done = _run(frames, cfg)
     snap = est.snapshot()
     assert not snap.finished

@@ -36,7 +36,7 @@ class FakeEstimator:
         if self._hyp is None:
             z0 = float(geometric_to_geopotential(frame.station.h_m))
             self._hyp = HypsometricHeight(frame.p_pa, z0, frame.temp_k)
-            self._builder = LayerBuilder(self.name, LayerConfig(), z0)
+            self._builder = LayerBuilder(self.name, LayerConfig(sonde_air=None), z0)
             self._first = frame
         assert self._builder is not None
         self.pushed += 1
