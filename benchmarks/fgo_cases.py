@@ -43,19 +43,18 @@ def _scores(err: list[float], nees: list[float]) -> str:
             f"coverage {np.mean(n < 5.991):.2f}")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("case", choices=sorted(CASES))
-    ap.add_argument("--mode", choices=["fixed_lag", "batch"], default="fixed_lag")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    a = ap.parse_args()
-    spec = dict(CASES[a.case])
-    scenario, seed = str(spec.pop("scenario")), int(spec.pop("seed"))  # type: ignore[call-overload]
+def run_case(spec: dict[str, object], seed: int, mode: str, over: dict[str, object]
+             ) -> tuple[dict[str, tuple[list[float], list[float]]], list[float], dict]:
+    """One flight of ``spec`` (a CASES entry without its seed) at ``seed``: per-layer
+    vector errors and NEES against the air and the sonde's own velocity, the push costs
+    (ms) and the profile's diagnostics."""
+    spec = dict(spec)
+    scenario = str(spec.pop("scenario"))
+    spec.pop("seed", None)
     flight = simulate_scenario(scenario, seed, **spec)
-    over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.set)}
     est = FactorGraphEstimator(FactorGraphConfig(
         sensor_suite=str(spec["sensor_preset"]), calibration=spec["calibration"],  # type: ignore[arg-type]
-        mode=a.mode, **over))
+        mode=mode, **over))  # type: ignore[arg-type]
     ms = []
     for frame in flight.frames:
         t = time.perf_counter()
@@ -72,9 +71,20 @@ def main() -> None:
             du, dv = lw.u_mps - ref[m, 0].mean(), lw.v_mps - ref[m, 1].mean()
             out[name][0].append(float(np.hypot(du, dv)))
             out[name][1].append((du / lw.sigma_u_mps) ** 2 + (dv / lw.sigma_v_mps) ** 2)
+    return out, ms, dict(prof.diagnostics)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("case", choices=sorted(CASES))
+    ap.add_argument("--mode", choices=["fixed_lag", "batch"], default="fixed_lag")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    a = ap.parse_args()
+    spec = dict(CASES[a.case])
+    over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.set)}
+    out, ms, d = run_case(spec, int(spec["seed"]), a.mode, over)  # type: ignore[call-overload]
     pm = np.array(ms[300:])
     if a.mode == "batch":
-        d = prof.diagnostics
         shown = ("_s", "iterations", "trials", "scaling", "fallbacks")
         print("batch: " + ", ".join(
             f"{k[6:]} {d[k]:.2f}" if isinstance(d[k], float) else f"{k[6:]} {d[k]}"
