@@ -212,7 +212,8 @@ def solve_levenberg_marquardt(
     on these graphs: :class:`QrMarginals` stays QR.
 
     Returns the solution and ``{"iterations", "trials", "error0", "error", "converged",
-    "time_s", "qr_fallbacks"}``.
+    "time_s", "qr_fallbacks"}`` (``qr_fallbacks``: damped steps solved by QR although
+    Cholesky was asked for, after a failure or below a failed ``lambda``).
     """
     t0 = time.perf_counter()
     err = graph.error(values)
@@ -288,6 +289,8 @@ def solve_levenberg_marquardt(
                         delta = system.eliminateMultifrontal(
                             ordering, gtsam.EliminateQR).optimize()
                 else:
+                    if linear_solver == "cholesky":
+                        qr_fallbacks += 1  # a step below a failed lambda: QR directly
                     delta = system.eliminateMultifrontal(ordering, gtsam.EliminateQR).optimize()
             except RuntimeError:
                 lam *= 10.0

@@ -554,7 +554,7 @@ class MeasurementRecord:
     their values in ``values`` and their keys dropped, as a native GTSAM factor: equal
     error and pose Jacobian, no Python call per linearisation. The batch initialisation
     solves its later chunks with the constants held (:meth:`inswind.estimators.fgo.
-    _BatchEngine._subgraph`). None: no such form (``make`` is then used as is).
+    _Batch._subgraph`). None: no such form (``make`` is then used as is).
     """
 
     kind: str

@@ -93,7 +93,9 @@ class SondeAirModel:
     The balloon drifts with the air at its own height ``h + L`` (``L`` the suspension
     line; the sonde hangs below), lagging it by its drag response time ``tau``
     (:func:`inswind.models.balloon.balloon_drag_time_constant_s`): ``v_b ~ W(h + L) -
-    tau w W'`` for an ascent rate ``w`` and shear ``W' = dW/dz``. The sonde's mean
+    tau w W'`` for an ascent rate ``w`` and shear ``W' = dW/dz``. ``tau = m_eff w / F``
+    grows with the ascent rate: ``tau = drag_tau_s w / drag_ref_ascent_mps``
+    (``drag_tau_s`` is the value at the reference rate, 1.3 s at 5 m/s). The sonde's mean
     velocity is the balloon's, so over a layer, per horizontal component::
 
         sonde - air = (L - tau w) W'_layer          W'_layer = (W(top) - W(bottom)) / dz
@@ -106,7 +108,7 @@ class SondeAirModel:
     ``(s / (omega T))^2``, and never more than the swing's own per-component variance
     ``s^2 / 2`` (a layer of one sample holds the whole swing). Hence per component::
 
-        var = ((L - tau w) shear_rms)^2 + (s^2 / 2) min(1, 2 / (omega T)^2)
+        var = ((L - tau(w) w) shear_rms)^2 + (s^2 / 2) min(1, 2 / (omega T)^2)
 
     with ``w`` and ``T`` the layer's own ascent rate (height span of its samples over their
     time span) and duration. Values: ``L`` = 30 m
@@ -125,6 +127,11 @@ class SondeAirModel:
     variance from their covariances, floored at 0), the last ``shear_window_layers``
     pairs averaged with the prior weighted as ``shear_prior_layers`` pairs. Only a
     well-measured flight (tracking, GNSS) moves it; an INS-only flight keeps the prior.
+    Biases of this estimate (stated, not corrected): differences of consecutive layer
+    *means* carry less variance than the end-to-end differences that set the offset
+    (about 2/3 for a random-walk profile); the noise subtraction treats the two layers'
+    errors as independent, which removes too much when they are positively correlated
+    (the factor graph's are); the floor at 0 pushes the other way.
 
     Stated simplifications: the shear estimate is a running rms over a few km, not each
     layer's own; the line is taken straight below the balloon; ``L`` and ``s`` belong to
@@ -133,6 +140,7 @@ class SondeAirModel:
 
     line_length_m: float = 30.0
     drag_tau_s: float = DEFAULT_DRAG_TAU_S
+    drag_ref_ascent_mps: float = 5.0
     shear_rms_per_s: float = 0.015
     swing_speed_rms_mps: float = 1.5
     shear_window_layers: int = 10
@@ -140,6 +148,7 @@ class SondeAirModel:
 
     def __post_init__(self) -> None:
         if not (self.line_length_m > 0.0 and self.drag_tau_s >= 0.0
+                and self.drag_ref_ascent_mps > 0.0
                 and self.shear_rms_per_s >= 0.0 and self.swing_speed_rms_mps >= 0.0
                 and self.shear_window_layers >= 0 and self.shear_prior_layers > 0.0):
             raise ValueError("SondeAirModel: need line_length_m > 0, "
@@ -163,8 +172,10 @@ class _ShearTracker:
             return
         u0, v0, P0, z0 = prev
         dz = z_mid_m - z0
-        if not dz > 0.0 or max(P0[0, 0], P0[1, 1], P[0, 0], P[1, 1]) > self._good_var:
-            return
+        var = (float(P0[0, 0]), float(P0[1, 1]), float(P[0, 0]), float(P[1, 1]))
+        if not (dz > 0.0 and all(math.isfinite(x) and x <= self._good_var for x in var)
+                and math.isfinite(u - u0) and math.isfinite(v - v0)):
+            return  # a non-finite layer must not poison the window (nor max(nan, 0))
         for i, d in ((0, u - u0), (1, v - v0)):
             self._sq.append(max((d * d - (P[i, i] + P0[i, i])) / (dz * dz), 0.0))
 
@@ -184,7 +195,8 @@ def sonde_air_variance(model: SondeAirModel, ascent_mps: float, duration_s: floa
     T = max(float(duration_s), 1.0)
     w = abs(float(ascent_mps))
     shear = model.shear_rms_per_s if shear_rms_per_s is None else float(shear_rms_per_s)
-    offset = (model.line_length_m - model.drag_tau_s * w) * shear
+    tau = model.drag_tau_s * w / model.drag_ref_ascent_mps
+    offset = (model.line_length_m - tau * w) * shear
     omega = math.sqrt(9.80665 / model.line_length_m)
     swing_var = 0.5 * model.swing_speed_rms_mps**2 * min(1.0, 2.0 / (omega * T) ** 2)
     return offset * offset + swing_var

@@ -273,8 +273,9 @@ def test_sonde_air_term_closed_form() -> None:
     var = sonde_air_variance(m, 5.0, 60.0)
     assert var == pytest.approx(offset**2 + swing**2, rel=1e-12)
     assert math.sqrt(var) == pytest.approx(0.3552, abs=5e-4)
-    # a slower ascent lags less (w tau smaller: a larger offset) and averages more swings
-    slow = ((30.0 - 1.3 * 2.5) * 0.015) ** 2 + (swing / 2.0) ** 2
+    # a slower ascent lags less (tau = 1.3 s x 2.5 / 5 at 2.5 m/s: a larger offset) and
+    # averages more swings
+    slow = ((30.0 - 0.65 * 2.5) * 0.015) ** 2 + (swing / 2.0) ** 2
     assert sonde_air_variance(m, 2.5, 120.0) == pytest.approx(slow, rel=1e-12)
     assert sonde_air_variance(replace(m, shear_rms_per_s=0.0), 5.0, 60.0) == pytest.approx(
         swing**2, rel=1e-12)
@@ -294,6 +295,8 @@ def test_sonde_air_term_closed_form() -> None:
     assert sonde_air_variance(m, 0.0, 0.0) == pytest.approx((30.0 * 0.015) ** 2 + 1.125)
     with pytest.raises(ValueError):
         SondeAirModel(line_length_m=0.0)
+    with pytest.raises(ValueError):
+        SondeAirModel(drag_ref_ascent_mps=0.0)
 
 
 SOUNDINGS = Path(__file__).resolve().parents[2] / "shared" / "data" / "soundings"
@@ -363,3 +366,19 @@ def test_sonde_air_shear_adapts_to_well_measured_layers() -> None:
     assert first.sigma_u_mps == pytest.approx(math.sqrt(var0), rel=1e-9)
     noisy = fly(2.0)[-1]
     assert noisy.sigma_u_mps == pytest.approx(math.sqrt(4.0 + var0), rel=1e-9)
+
+
+def test_sonde_air_shear_ignores_a_non_finite_layer() -> None:
+    """A layer with a NaN wind gets no sigma of its own meaning, but must not poison the
+    shear window: the next layers' sigmas stay finite."""
+    b = LayerBuilder("x", LayerConfig(thickness_m=300.0), 0.0)
+    out = []
+    for i in range(5 * 60 + 1):
+        z = 5.0 * i
+        u = math.nan if 60 <= i < 120 else 0.004 * z
+        out += b.add(t_ns=i * NS, z_m=z, p_pa=100000.0 * math.exp(-z / 8000.0), u_mps=u,
+                     v_mps=0.0, cov_uv=np.eye(2) * 0.01)
+    heights = [x for x in out if x.kind == "height"]
+    assert len(heights) == 5 and math.isnan(heights[1].u_mps)
+    for lw in heights[2:]:
+        assert math.isfinite(lw.sigma_u_mps) and lw.sigma_u_mps < 1.0
