@@ -83,6 +83,7 @@ from numpy.typing import NDArray
 from inswind.estimators import factors as fac
 from inswind.estimators.launch import LaunchConfig, LaunchDetector
 from inswind.estimators.layers import LayerConfig
+from inswind.estimators.mag_block import MagnetometerParams
 from inswind.models import atmosphere, earth, geomagnetic
 from inswind.models.attitude import C_nb_from_euler, compass_psi, level_alignment
 from inswind.models.sensors import Calibration, SensorSuite, get_suite
@@ -555,6 +556,10 @@ class MeasurementRecord:
     error and pose Jacobian, no Python call per linearisation. The batch initialisation
     solves its later chunks with the constants held (:meth:`inswind.estimators.fgo.
     _Batch._subgraph`). None: no such form (``make`` is then used as is).
+
+    ``mag_params(scale, p_t)``: a magnetometer factor's measurement as
+    :class:`~inswind.estimators.mag_block.MagnetometerParams`, for the batch's vectorised
+    linearisation (None: not a magnetometer factor, or one with the axis-error variable).
     """
 
     kind: str
@@ -566,6 +571,7 @@ class MeasurementRecord:
     project: Callable[[gtsam.NoiseModelFactor], FloatArray] | None = None
     p_t: FloatArray | None = None
     freeze: Callable[[float, FloatArray, gtsam.Values], gtsam.NoiseModelFactor] | None = None
+    mag_params: Callable[[float, FloatArray], MagnetometerParams] | None = None
 
     def whitened_residual(self, values: gtsam.Values) -> FloatArray:
         """Unwhitened error at ``values`` divided by the nominal sigma (dimensionless).
@@ -893,10 +899,14 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
             hard_iron_t=None if hi is None else values.atVector(hi), M_hi=M,
             field_error_t=None if fe is None else values.atVector(fe), robust=robust)
 
+    def params(scale: float, p_t: FloatArray) -> MagnetometerParams:
+        return MagnetometerParams(key, m_b, field_at(p_t), sigma * scale, M, hi, fe, robust)
+
     s = ctx.scale("mag")
     p0 = np.asarray(ctx.p_t_est, dtype=float)
     return [MeasurementRecord("mag", kf.index, make(s, p0), np.full(3, sigma), make, s,
-                              p_t=p0, freeze=None if ax is not None else freeze)]
+                              p_t=p0, freeze=None if ax is not None else freeze,
+                              mag_params=None if ax is not None else params)]
 
 
 @register_measurement("gnss_velocity")

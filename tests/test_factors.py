@@ -431,3 +431,41 @@ def test_frozen_magnetometer_factor_equals_custom_factor(robust) -> None:
     A_py = py.linearize(v).jacobian()[0][:, :6]
     A_nat = nat.linearize(v).jacobian()[0]
     np.testing.assert_allclose(A_nat, A_py, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("robust", [None, "huber", "cauchy"])
+@pytest.mark.parametrize("constants", ["both", "hard_iron", "field_error", "none"])
+def test_magnetometer_block_equals_gtsam_linearisation(robust, constants) -> None:
+    """The vectorised block (``estimators/mag_block.py``) against GTSAM's own
+    linearisation and error of the same custom factors, far from their minimum (the
+    robust kernels' outer branches active): whitened Jacobian, right-hand side, error."""
+    from inswind.estimators.mag_block import MagnetometerBlock, MagnetometerParams, SplitGraph
+
+    rng = np.random.default_rng(2)
+    hi_key = 900 if constants in ("both", "hard_iron") else None
+    fe_key = 901 if constants in ("both", "field_error") else None
+    v = gtsam.Values()
+    if hi_key is not None:
+        v.insert(hi_key, rng.normal(0.0, 1e-6, 3))
+    if fe_key is not None:
+        v.insert(fe_key, rng.normal(0.0, 1e-7, 3))
+    g = gtsam.NonlinearFactorGraph()
+    params = []
+    for k in range(40):
+        v.insert(k, gtsam.Pose3(gtsam.Rot3.Expmap(rng.normal(0.0, 1.0, 3)),
+                                rng.normal(0.0, 100.0, 3)))
+        m_b, b_t = rng.normal(0.0, 3e-5, 3), rng.normal(0.0, 3e-5, 3)
+        M = np.eye(3) + 0.1 * rng.normal(size=(3, 3))
+        sigma = 1e-6 * (1.0 + rng.random())
+        g.add(fac.make_magnetometer_factor(k, m_b, b_t, sigma, hard_iron_key=hi_key, M_hi=M,
+                                           field_error_key=fe_key, robust=robust))
+        params.append(MagnetometerParams(k, m_b, b_t, sigma, M, hi_key, fe_key, robust))
+    split = SplitGraph(gtsam.NonlinearFactorGraph(), MagnetometerBlock(params))
+    assert split.error(v) == pytest.approx(g.error(v), rel=1e-12)
+    assert g.error(v) > 100.0  # far from the minimum: a real comparison
+    A1, b1 = g.linearize(v).jacobian()
+    A2, b2 = split.linearize(v).jacobian()
+    np.testing.assert_allclose(A2, A1, rtol=0, atol=1e-12 * np.abs(A1).max())
+    np.testing.assert_allclose(b2, b1, rtol=0, atol=1e-12 * np.abs(b1).max())
+    with pytest.raises(ValueError):
+        MagnetometerBlock([])
