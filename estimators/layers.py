@@ -60,7 +60,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from inswind.estimators.base import LayerKind, LayerWind, Quality
-from inswind.models.balloon import DEFAULT_DRAG_TAU_S
+from inswind.models.balloon import FlightConfig
 from inswind.models.wind import speed_dir_from_uv
 
 __all__ = [
@@ -138,11 +138,12 @@ class SondeAirModel:
     the sounding system and must be set for it.
     """
 
-    line_length_m: float = 30.0
-    drag_tau_s: float = DEFAULT_DRAG_TAU_S
-    drag_ref_ascent_mps: float = 5.0
+    # the sounding system's defaults are the flight model's (one source for both)
+    line_length_m: float = FlightConfig.line_length_m
+    drag_tau_s: float = FlightConfig.drag_tau_s
+    drag_ref_ascent_mps: float = FlightConfig.ascent_rate_mps
     shear_rms_per_s: float = 0.015
-    swing_speed_rms_mps: float = 1.5
+    swing_speed_rms_mps: float = FlightConfig.pendulum_speed_rms_mps
     shear_window_layers: int = 10
     shear_prior_layers: float = 2.0
 
