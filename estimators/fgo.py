@@ -142,7 +142,7 @@ def jacobian_diagonal(lin: gtsam.GaussianFactorGraph, dims: dict[int, int]
     return acc
 
 
-def _damping_groups(keys: list[int], dims: dict[int, int], scale: dict[int, FloatArray]
+def _damping_groups(keys: list[int], scale: dict[int, FloatArray]
                     ) -> list[tuple[list[int], FloatArray]]:
     """The damping rows ``D`` grouped per keyframe: ``(keys, D)`` with ``keys`` a
     keyframe's ``x, v, b`` (``D`` block-diagonal, 15 x 15) or one other key. Same rows
@@ -234,7 +234,7 @@ def solve_levenberg_marquardt(
         d = damping.get(lam)
         if d is None:  # lambda takes few distinct values (powers of ten): build once each
             if not groups:
-                groups.extend(_damping_groups(keys, dims, scale))
+                groups.extend(_damping_groups(keys, scale))
             d = gtsam.GaussianFactorGraph()
             s = math.sqrt(lam)
             for ks, D in groups:
