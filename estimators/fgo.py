@@ -977,7 +977,7 @@ class _Batch:
         anchored at keyframe a (and the flight constants) by tight priors when a > 0.
 
         When a > 0 the flight constants are held anyway: a measurement with a frozen form
-        (``MeasurementRecord.freeze``, graph index -> record in ``rec_of``) enters in that
+        (``MeasurementRecord.mag_params``, graph index -> record in ``rec_of``) enters in that
         form, and when no factor left needs a flight constant, the constants leave the
         chunk altogether (no variable, no prior). Same solution (the priors held them to
         1e-12), no Python factor call: a third less time per initialisation."""
@@ -989,8 +989,8 @@ class _Batch:
                 if self.span[i][0] < a:
                     continue
                 r = rec_of.get(i) if (a > 0 and rec_of is not None) else None
-                if r is not None and r.freeze is not None and r.p_t is not None:
-                    g.add(r.freeze(r.scale, r.p_t, est))
+                if r is not None and r.mag_params is not None and r.p_t is not None:
+                    g.add(r.mag_params(r.scale, r.p_t).frozen(est))
                     continue
                 f = self.graph.at(i)
                 if not needs_globals and glob and any(int(key) in glob for key in f.keys()):

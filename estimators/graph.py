@@ -550,16 +550,14 @@ class MeasurementRecord:
     is the per-row sigma the adaptive scale refers to; ``p_t`` is the position the current
     ``factor`` was made at (None: made by no ``make``).
 
-    ``freeze(scale, p_t, values)``, for a factor on flight constants (the magnetometer's
-    hard iron and field error), returns the same measurement with those constants held at
-    their values in ``values`` and their keys dropped, as a native GTSAM factor: equal
-    error and pose Jacobian, no Python call per linearisation. The batch initialisation
-    solves its later chunks with the constants held (:meth:`inswind.estimators.fgo.
-    _Batch._subgraph`). None: no such form (``make`` is then used as is).
-
     ``mag_params(scale, p_t)``: a magnetometer factor's measurement as
-    :class:`~inswind.estimators.mag_block.MagnetometerParams`, for the batch's vectorised
-    linearisation (None: not a magnetometer factor, or one with the axis-error variable).
+    :class:`~inswind.estimators.mag_block.MagnetometerParams` (None: not a magnetometer
+    factor, or one with the axis-error variable). The batch uses it twice: its later
+    initialisation chunks, which hold the flight constants (hard iron, field error)
+    anyway, take the measurement's native form with the constants at their values and
+    their keys dropped (``MagnetometerParams.frozen``: equal error and pose Jacobian, no
+    Python call per linearisation; :meth:`inswind.estimators.fgo._Batch._subgraph`); the
+    whole-flight solve linearises all of them as one block.
     """
 
     kind: str
@@ -570,7 +568,6 @@ class MeasurementRecord:
     scale: float = 1.0
     project: Callable[[gtsam.NoiseModelFactor], FloatArray] | None = None
     p_t: FloatArray | None = None
-    freeze: Callable[[float, FloatArray, gtsam.Values], gtsam.NoiseModelFactor] | None = None
     mag_params: Callable[[float, FloatArray], MagnetometerParams] | None = None
 
     def whitened_residual(self, values: gtsam.Values) -> FloatArray:
@@ -880,7 +877,7 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     hi = HARD_IRON_KEY if cfg.estimate_hard_iron else None
     fe = FIELD_ERROR_KEY if cfg.estimate_field_error else None
     key, robust, field_ = kf.x, cfg.robust_kernel, ctx.field
-    memo: list[Any] = [None, None]  # the last (position, field): freeze follows make
+    memo: list[Any] = [None, None]  # the last (position, field): params follows make
 
     def field_at(p_t: FloatArray) -> FloatArray:
         p = tuple(float(c) for c in p_t)
@@ -893,20 +890,13 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
                                             hard_iron_key=hi, M_hi=M, field_error_key=fe,
                                             robust=robust, axis_error_key=ax)
 
-    def freeze(scale: float, p_t: FloatArray, values: gtsam.Values) -> gtsam.NoiseModelFactor:
-        return fac.make_frozen_magnetometer_factor(
-            key, m_b, field_at(p_t), sigma * scale,
-            hard_iron_t=None if hi is None else values.atVector(hi), M_hi=M,
-            field_error_t=None if fe is None else values.atVector(fe), robust=robust)
-
     def params(scale: float, p_t: FloatArray) -> MagnetometerParams:
         return MagnetometerParams(key, m_b, field_at(p_t), sigma * scale, M, hi, fe, robust)
 
     s = ctx.scale("mag")
     p0 = np.asarray(ctx.p_t_est, dtype=float)
     return [MeasurementRecord("mag", kf.index, make(s, p0), np.full(3, sigma), make, s,
-                              p_t=p0, freeze=None if ax is not None else freeze,
-                              mag_params=None if ax is not None else params)]
+                              p_t=p0, mag_params=None if ax is not None else params)]
 
 
 @register_measurement("gnss_velocity")

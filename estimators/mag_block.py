@@ -33,6 +33,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
+from inswind.estimators import factors as fac
 from inswind.estimators.factors import RobustKernel
 
 __all__ = ["MagnetometerBlock", "MagnetometerParams", "SplitGraph"]
@@ -55,6 +56,15 @@ class MagnetometerParams:
     hard_iron_key: int | None
     field_error_key: int | None
     robust: RobustKernel
+
+    def frozen(self, values: gtsam.Values) -> gtsam.NoiseModelFactor:
+        """The measurement with the flight constants held at their ``values``, on the pose
+        alone (:func:`~inswind.estimators.factors.make_frozen_magnetometer_factor`)."""
+        hi, fe = self.hard_iron_key, self.field_error_key
+        return fac.make_frozen_magnetometer_factor(
+            self.pose_key, self.m_b_t, self.b_t_t, self.sigma_t,
+            hard_iron_t=None if hi is None else values.atVector(hi), M_hi=self.M_hi,
+            field_error_t=None if fe is None else values.atVector(fe), robust=self.robust)
 
 
 class MagnetometerBlock:

@@ -506,7 +506,7 @@ def test_levenberg_marquardt_closed_form(linear_solver, scaling) -> None:
 
 def test_batch_chunks_with_frozen_constants_match_held_priors(synthetic, monkeypatch) -> None:
     """Later initialisation chunks hold the flight constants; the magnetometer factors
-    then enter as native factors without them (``MeasurementRecord.freeze``). Same
+    then enter as native factors without them (``MagnetometerParams.frozen``). Same
     winds as holding the constants by tight priors on the Python factors."""
     from inswind.estimators import fgo as fgo_mod
 
