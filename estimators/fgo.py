@@ -938,8 +938,8 @@ class _Batch:
 
     def _split_graph(self) -> gtsam.NonlinearFactorGraph | SplitGraph:
         """The graph with its magnetometer factors as one vectorised block (same system,
-        :mod:`inswind.estimators.mag_block`; measured on the paper-part hour: 100 -> 60 ms
-        per linearisation, 40 -> 15 ms per error evaluation), or the graph itself when it
+        :mod:`inswind.estimators.mag_block`; measured on the paper-part hour: 96 -> 65 ms
+        per linearisation, 39 -> 22 ms per error evaluation), or the graph itself when it
         has no such factors."""
         idx, params = [], []
         for i, r in self.records:
@@ -980,7 +980,7 @@ class _Batch:
         (``MeasurementRecord.mag_params``, graph index -> record in ``rec_of``) enters in that
         form, and when no factor left needs a flight constant, the constants leave the
         chunk altogether (no variable, no prior). Same solution (the priors held them to
-        1e-12), no Python factor call: a third less time per initialisation."""
+        1e-12), no Python factor call (measured: both initialisations 10.5 -> 8 s)."""
         g = gtsam.NonlinearFactorGraph()
         glob = set(self.b.global_keys())
         needs_globals = a == 0
