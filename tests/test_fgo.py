@@ -426,8 +426,8 @@ def test_ground_tracking_angles_pin_the_wind() -> None:
     """Radio-theodolite angles (0.1 deg, the simulator's CIMO-sourced noise) with the
     pressure height fix the position, so the paper's uncalibrated parts give sub-m/s
     layer winds (without tracking tens of m/s after 10 minutes). The published sigma
-    covers the sonde's own layer-mean velocity (what the graph estimates); the sonde's
-    departure from the air (balloon lag, swing residual) is not in it (README)."""
+    covers the sonde's own layer-mean velocity (what the graph estimates) and, through
+    ``LayerConfig.sonde_air``, the sonde's departure from the air (README)."""
     from inswind.scenarios.simulate import simulate_scenario
 
     flight = simulate_scenario("table2_20mps_180", 2, sensor_preset="paper",
@@ -443,16 +443,20 @@ def test_ground_tracking_angles_pin_the_wind() -> None:
         for f in flight.frames:
             est.push(f)
         prof = est.finish()
-        e_w, nees_v = [], []
+        e_w, nees_v, nees_w = [], [], []
         for lw in prof.layers:
             m = (t >= lw.t_start_ns) & (t <= lw.t_end_ns)
             e_w.append(np.hypot(lw.u_mps - w[m, 0].mean(), lw.v_mps - w[m, 1].mean()))
             du, dv = lw.u_mps - v[m, 0].mean(), lw.v_mps - v[m, 1].mean()
             nees_v.append((du / lw.sigma_u_mps) ** 2 + (dv / lw.sigma_v_mps) ** 2)
-        errs[len(meas)] = (float(np.mean(e_w)), float(np.mean(np.array(nees_v) < 5.991)))
+            du, dv = lw.u_mps - w[m, 0].mean(), lw.v_mps - w[m, 1].mean()
+            nees_w.append((du / lw.sigma_u_mps) ** 2 + (dv / lw.sigma_v_mps) ** 2)
+        errs[len(meas)] = (float(np.mean(e_w)), float(np.mean(np.array(nees_v) < 5.991)),
+                           float(np.mean(np.array(nees_w) < 5.991)))
     assert errs[3][0] < 1.0, errs
     assert errs[2][0] > 5.0, errs
     assert errs[3][1] >= 0.9, errs
+    assert errs[3][2] >= 0.9, errs  # against the air too (the sonde-minus-air term)
 
 
 # --- the Python Levenberg-Marquardt driver ---------------------------------------------------
