@@ -21,14 +21,11 @@ The graph (keyframes, factors, adaptive noise) is built by
     than ``batch_refresh_min_shift_m``, continues the solve, and builds every layer with
     covariances from the joint marginals (QR, :class:`QrMarginals`).
 
-Why a Python Levenberg-Marquardt loop: GTSAM's C++ optimisers hand their internal
-``Values`` to Python ``CustomFactor`` callbacks by copy, so each callback costs O(number
-of variables) and a one-hour batch would be quadratic (measured: 45 s per iteration on
-3600 keyframes). Linearising and evaluating the graph from Python with Python-owned
-``Values`` passes them by reference (12 us per factor). Elimination is multifrontal QR:
-GTSAM's Cholesky declares the system indeterminate once a marginal information drops
-below its absolute pivot threshold, which the horizontal position of an INS-only flight
-does after minutes.
+The batch's Levenberg-Marquardt is driven from Python
+(:mod:`inswind.estimators.levenberg_marquardt` says why). The marginals are multifrontal
+QR: GTSAM's Cholesky declares the undamped system indeterminate once a marginal
+information drops below its absolute pivot threshold, which the horizontal position of
+an INS-only flight does after minutes.
 
 Winds. A keyframe's wind sample is its velocity rotated from ``t`` to the local-level
 ``n`` at the sonde, ``v_n = C_tn^T v_t`` (u east, v north); its layer mean covariance is
@@ -85,6 +82,7 @@ from inswind.estimators.graph import (
     X,
 )
 from inswind.estimators.layers import LayerBuilder
+from inswind.estimators.levenberg_marquardt import LevenbergMarquardt, solve_levenberg_marquardt
 from inswind.estimators.mag_block import MagnetometerBlock, SplitGraph
 from inswind.scenarios.telemetry import TelemetryFrame
 
@@ -117,215 +115,11 @@ class WindSample:
     h_m: float
 
 
-# --- small numerics ------------------------------------------------------------------------
-def _key_dim(key: int) -> int:
-    c = chr(gtsam.Symbol(key).chr())
-    return 6 if c in "xb" else 9 if c == "s" else 3
-
-
-def jacobian_diagonal(lin: gtsam.GaussianFactorGraph, dims: dict[int, int]
-                      ) -> dict[int, FloatArray]:
-    """Diagonal of ``J^T J`` per key of a linearised (whitened) graph."""
-    acc: dict[int, FloatArray] = {k: np.zeros(n) for k, n in dims.items()}
-    for i in range(lin.size()):
-        f = lin.at(i)
-        if f is None:
-            continue
-        A, _ = f.jacobian()
-        col2 = np.einsum("ij,ij->j", A, A)
-        c = 0
-        for k in f.keys():
-            k = int(k)
-            n = dims[k]
-            acc[k] += col2[c:c + n]
-            c += n
-    return acc
-
-
-def _damping_groups(keys: list[int], scale: dict[int, FloatArray]
-                    ) -> list[tuple[list[int], FloatArray]]:
-    """The damping rows ``D`` grouped per keyframe: ``(keys, D)`` with ``keys`` a
-    keyframe's ``x, v, b`` (``D`` block-diagonal, 15 x 15) or one other key. Same rows
-    as one factor per key (the three keys share their keyframe's clique anyway, through
-    the IMU factor), a third of the factors to build and eliminate."""
-    by_index: dict[int, dict[str, int]] = {}
-    out: list[tuple[list[int], FloatArray]] = []
-    for k in keys:
-        sym = gtsam.Symbol(k)
-        c = chr(sym.chr())
-        if c in "xvb":
-            by_index.setdefault(int(sym.index()), {})[c] = k
-        else:
-            out.append(([k], np.diag(scale[k])))
-    for trio in by_index.values():
-        if len(trio) != 3:
-            out.extend(([k], np.diag(scale[k])) for k in trio.values())
-            continue
-        ks = [trio["x"], trio["v"], trio["b"]]
-        out.append((ks, np.diag(np.concatenate([scale[k] for k in ks]))))
-    return out
-
-
-def solve_levenberg_marquardt(
-    graph: gtsam.NonlinearFactorGraph | SplitGraph,
-    values: gtsam.Values,
-    max_iterations: int = 30,
-    rel_tol: float = 1e-4,
-    abs_tol: float = 1e-3,
-    ordering: gtsam.Ordering | None = None,
-    lambda_initial: float = 1e-4,
-    lambda_min: float = 1e-7,
-    diagonal_floor: float = 1e-6,
-    velocity_tol_mps: float | None = None,
-    scaling: Literal["marquardt", "identity"] = "identity",
-    log: list[tuple[int, float, float, float]] | None = None,
-    linear_solver: Literal["cholesky", "qr"] = "cholesky",
-) -> tuple[gtsam.Values, dict[str, float]]:
-    """Levenberg-Marquardt driven from Python (see the module docstring for why).
-
-    Each iteration linearises at ``values`` and solves the damped least-squares problem
-    ``min |J dx + r|^2 + lambda |D dx|^2`` by multifrontal QR, retracts, and accepts the
-    step if the error decreased; ``lambda`` is multiplied by 10 after a failure and
-    divided by 10 after an iteration that succeeded at its first trial (not below
-    ``lambda_min``). ``scaling="identity"``: ``D = I`` (damping rows ``sqrt(lambda) I``
-    on the whitened system). ``scaling="marquardt"``: ``D^2 = diag(J^T J)`` at the first
-    linearisation, floored at ``diagonal_floor`` and then held ([Marquardt] 1963,
-    [More] 1978), scale-invariant across variables whose information differs by ~15
-    orders of magnitude (attitude from gravity and field vs horizontal position from the
-    IMU chain alone). Identity damping freezes the weakly observed directions: good when
-    the initial values are good there (measured: navigation grade, noise-free flights),
-    bad when they are far off (uncalibrated MEMS: see ``FactorGraphConfig.batch_scaling``).
-    A floor on ``lambda`` matters: along the nearly unobservable horizontal position an
-    undamped Gauss-Newton step couples through the rotation and fails. Stops when the
-    error decrease is below ``rel_tol * error + abs_tol`` or, with ``velocity_tol_mps``,
-    when an accepted step at the damping floor (a step that damping did not shorten)
-    moves no velocity variable by more than that (m/s, any axis).
-
-    ``linear_solver="cholesky"`` solves each damped step by multifrontal Cholesky
-    (gtsam's default ``EliminatePreferCholesky``) and falls back to QR for that step when
-    Cholesky reports an indeterminate system, and for every later step of the solve damped
-    no more than that one (less damping only worsens the conditioning; measured: the
-    identity-damped initialisation chunks failed Cholesky at 10 of 11 steps, each failure
-    costing 1.4 ms before the 2.4 ms QR step); ``"qr"`` always uses QR. The damping rows
-    make every step's system positive definite, and measured on the paper-part hour the
-    Cholesky steps equal the QR steps to 6e-8 m / 3e-9 m/s at ``lambda = 1e-3`` (3.5e-5
-    m/s at ``1e-7``) in 150 instead of 220 ms. Undamped (the marginals), Cholesky fails
-    on these graphs: :class:`QrMarginals` stays QR.
-
-    Returns the solution and ``{"iterations", "trials", "error0", "error", "converged",
-    "time_s", "qr_fallbacks"}`` (``qr_fallbacks``: damped steps solved by QR although
-    Cholesky was asked for, after a failure or below a failed ``lambda``).
-    """
-    t0 = time.perf_counter()
-    err = graph.error(values)
-    err0 = err
-    keys = [int(k) for k in values.keys()]
-    dims = {k: _key_dim(k) for k in keys}
-    v_keys = [k for k in keys if chr(gtsam.Symbol(k).chr()) == "v"]
-    unit = {n: gtsam.noiseModel.Unit.Create(n) for n in set(dims.values())}
-    zeros = {n: np.zeros(n) for n in set(dims.values())}
-
-    scale: dict[int, FloatArray] = {}
-    damping: dict[float, gtsam.GaussianFactorGraph] = {}
-
-    groups: list[tuple[list[int], FloatArray]] = []  # damping rows: one factor per keyframe
-
-    def damped(lin: gtsam.GaussianFactorGraph, lam: float) -> gtsam.GaussianFactorGraph:
-        d = damping.get(lam)
-        if d is None:  # lambda takes few distinct values (powers of ten): build once each
-            if not groups:
-                groups.extend(_damping_groups(keys, scale))
-            d = gtsam.GaussianFactorGraph()
-            s = math.sqrt(lam)
-            for ks, D in groups:
-                n = D.shape[0]
-                z = zeros.get(n)
-                if z is None:
-                    z = zeros[n] = np.zeros(n)
-                u = unit.get(n)
-                if u is None:
-                    u = unit[n] = gtsam.noiseModel.Unit.Create(n)
-                if len(ks) == 1:
-                    d.add(gtsam.JacobianFactor(ks[0], s * D, z, u))
-                else:
-                    d.add(gtsam.JacobianFactor(ks[0], s * D[:, :dims[ks[0]]], ks[1],
-                                               s * D[:, dims[ks[0]]:dims[ks[0]] + dims[ks[1]]],
-                                               ks[2], s * D[:, dims[ks[0]] + dims[ks[1]]:],
-                                               z, u))
-            damping[lam] = d
-        out = gtsam.GaussianFactorGraph()  # shares the factors (elimination copies them)
-        out.push_back(lin)
-        out.push_back(d)
-        return out
-
-    lam = lambda_initial
-    it = 0
-    trials = 0
-    qr_fallbacks = 0
-    qr_below = 0.0  # Cholesky failed at this lambda: QR at once for lambda <= it
-    for it in range(1, max_iterations + 1):
-        lin = graph.linearize(values)
-        if ordering is None:
-            ordering = gtsam.Ordering.ColamdGaussianFactorGraph(lin)
-        if not scale:  # D from the first linearisation, then held (any fixed D > 0 is a
-            # valid Levenberg-Marquardt scaling; re-computing it cost 0.1 s per iteration)
-            if scaling == "marquardt":
-                scale.update({k: np.sqrt(np.maximum(d, diagonal_floor))
-                              for k, d in jacobian_diagonal(lin, dims).items()})
-            else:
-                scale.update({k: np.ones(n) for k, n in dims.items()})
-        accepted = False
-        done = False
-        failed = False
-        while lam <= 1e8:
-            trials += 1
-            try:
-                system = damped(lin, lam)
-                if linear_solver == "cholesky" and lam > qr_below:
-                    try:
-                        delta = system.eliminateMultifrontal(ordering).optimize()
-                    except RuntimeError:  # indeterminate for Cholesky: this step by QR,
-                        qr_fallbacks += 1  # and every step damped no more than this one
-                        qr_below = lam
-                        delta = system.eliminateMultifrontal(
-                            ordering, gtsam.EliminateQR).optimize()
-                else:
-                    if linear_solver == "cholesky":
-                        qr_fallbacks += 1  # a step below a failed lambda: QR directly
-                    delta = system.eliminateMultifrontal(ordering, gtsam.EliminateQR).optimize()
-            except RuntimeError:
-                lam *= 10.0
-                failed = True
-                continue
-            new = values.retract(delta)
-            new_err = graph.error(new)
-            dv = (max((float(np.abs(delta.at(k)).max()) for k in v_keys), default=0.0)
-                  if velocity_tol_mps is not None or log is not None else math.inf)
-            if log is not None:
-                log.append((it, lam, new_err, dv))
-            if math.isfinite(new_err) and new_err < err:
-                accepted = True
-                values = new
-                done = ((err - new_err) <= rel_tol * err + abs_tol
-                        or (velocity_tol_mps is not None and lam <= lambda_min
-                            and dv <= velocity_tol_mps))
-                err = new_err
-                if not failed:  # keep a lambda that was needed; relax one that was not
-                    lam = max(lam / 10.0, lambda_min)
-                break
-            lam *= 10.0
-            failed = True
-        if not accepted or done:
-            break
-    return values, {"iterations": float(it), "trials": float(trials), "error0": float(err0),
-                    "error": float(err), "converged": float(done or not accepted),
-                    "time_s": time.perf_counter() - t0, "qr_fallbacks": float(qr_fallbacks)}
-
-
 class QrMarginals:
     """Joint marginal covariances of a nonlinear graph at a solution, by QR (ISAM2).
 
-    The graph is linearised from Python (no callback copies, see module docstring), each
+    The graph is linearised from Python (no callback copies, see
+    :mod:`inswind.estimators.levenberg_marquardt`), each
     Gaussian factor wrapped in a ``LinearContainerFactor`` with its own keys' values, and
     eliminated once by an ``ISAM2`` with QR factorisation (GTSAM's ``Marginals`` uses
     Cholesky, which fails on the INS's nearly unobservable horizontal position).
@@ -876,12 +670,14 @@ class _Batch:
             scaling = "marquardt" if chosen == "marquardt" else "identity"
         self.stats["batch_scaling"] = scaling
 
-        def solve(est_: gtsam.Values, n: int) -> gtsam.Values:
+        def solver() -> LevenbergMarquardt:
+            return LevenbergMarquardt(self._split_graph(), ordering=ordering,
+                                      velocity_tol_mps=self.cfg.batch_velocity_tol_mps,
+                                      scaling=scaling)
+
+        def solve(lm: LevenbergMarquardt, est_: gtsam.Values, n: int) -> gtsam.Values:
             nonlocal iters, trials
-            out, info_ = solve_levenberg_marquardt(
-                self._split_graph(), est_, n, ordering=ordering,
-                velocity_tol_mps=self.cfg.batch_velocity_tol_mps,
-                scaling=scaling)
+            out, info_ = lm.run(est_, n)
             iters += int(info_["iterations"])
             trials += int(info_["trials"])
             self.stats["batch_qr_fallbacks"] = int(self.stats.get("batch_qr_fallbacks") or 0
@@ -901,11 +697,15 @@ class _Batch:
             refreshes += 1
             return True
 
-        est = solve(est, 3)          # positions near the solution,
-        maybe_refresh(est)           # gravity and field re-evaluated there,
-        est = solve(est, self.cfg.batch_max_iterations)
-        if maybe_refresh(est):       # and once more if the solve still moved them
-            est = solve(est, 5)
+        # a refresh re-makes factors (a new system: a new solver); without one the same
+        # solver continues where it stopped (its damping and scaling kept)
+        lm = solver()
+        est = solve(lm, est, 3)       # positions near the solution,
+        if maybe_refresh(est):        # gravity and field re-evaluated there,
+            lm = solver()
+        est = solve(lm, est, self.cfg.batch_max_iterations)
+        if maybe_refresh(est):        # and once more if the solve still moved them
+            est = solve(solver(), est, 5)
         t_solve = time.perf_counter()
         self.result = est
         try:

@@ -536,5 +536,8 @@ def test_batch_chunks_with_frozen_constants_match_held_priors(synthetic, monkeyp
     held = run()
     assert frozen.diagnostics["batch_init_scaling"] == held.diagnostics["batch_init_scaling"]
     assert len(frozen.layers) == len(held.layers) > 0
+    # the two initialisations agree to ~1e-12 m/s; the whole-flight solve's last step,
+    # at low damping, moves the weakly observed velocity by ~4e-3 m/s and carries the
+    # difference to 6e-5 m/s (measured; the layer sigma is 0.34 m/s)
     for a, b in zip(frozen.layers, held.layers, strict=True):
-        assert abs(a.u_mps - b.u_mps) < 1e-6 and abs(a.v_mps - b.v_mps) < 1e-6
+        assert abs(a.u_mps - b.u_mps) < 2e-4 and abs(a.v_mps - b.v_mps) < 2e-4

@@ -1,0 +1,305 @@
+"""Levenberg-Marquardt driven from Python, resumable (the batch factor graph's solver).
+
+Why not GTSAM's own optimiser: its C++ loop hands its internal ``Values`` to Python
+``CustomFactor`` callbacks by copy, so each callback costs O(number of variables) and a
+one-hour batch would be quadratic (measured: 45 s per iteration on 3600 keyframes).
+Linearising and evaluating from Python with Python-owned ``Values`` passes them by
+reference. Elimination is GTSAM's multifrontal Cholesky with QR as the fallback.
+
+:class:`LevenbergMarquardt` keeps its state (damping ``lambda``, the scaling ``D``, the
+damping rows built per ``lambda``, the elimination ordering) between :meth:`~
+LevenbergMarquardt.run` calls on the same graph, so a solve interrupted to inspect the
+estimate continues as if it had not been (measured on the paper-part hour: restarting at
+``lambda_initial`` cost one more iteration and re-built ``D`` and the damping rows, 0.6 s
+of the 4.7 s whole-flight solve). :func:`solve_levenberg_marquardt` is one run.
+
+References: [Marquardt] D. W. Marquardt, "An algorithm for least-squares estimation of
+nonlinear parameters", J. SIAM 11 (1963) 431-441; [More] J. J. More, "The
+Levenberg-Marquardt algorithm: implementation and theory", Lecture Notes in Mathematics
+630 (1978) 105-116.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Literal, Protocol
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["LevenbergMarquardt", "jacobian_diagonal", "solve_levenberg_marquardt"]
+
+FloatArray = NDArray[np.float64]
+
+
+class NonlinearSystem(Protocol):
+    """What the solver calls: a ``gtsam.NonlinearFactorGraph`` or a
+    :class:`~inswind.estimators.mag_block.SplitGraph`."""
+
+    def linearize(self, values: gtsam.Values) -> gtsam.GaussianFactorGraph: ...
+
+    def error(self, values: gtsam.Values) -> float: ...
+
+
+def _key_dim(key: int) -> int:
+    c = chr(gtsam.Symbol(key).chr())
+    return 6 if c in "xb" else 9 if c == "s" else 3
+
+
+def jacobian_diagonal(lin: gtsam.GaussianFactorGraph, dims: dict[int, int]
+                      ) -> dict[int, FloatArray]:
+    """Diagonal of ``J^T J`` per key of a linearised (whitened) graph."""
+    acc: dict[int, FloatArray] = {k: np.zeros(n) for k, n in dims.items()}
+    for i in range(lin.size()):
+        f = lin.at(i)
+        if f is None:
+            continue
+        A, _ = f.jacobian()
+        col2 = np.einsum("ij,ij->j", A, A)
+        c = 0
+        for k in f.keys():
+            k = int(k)
+            n = dims[k]
+            acc[k] += col2[c:c + n]
+            c += n
+    return acc
+
+
+def _damping_groups(keys: list[int], scale: dict[int, FloatArray]
+                    ) -> list[tuple[list[int], FloatArray]]:
+    """The damping rows ``D`` grouped per keyframe: ``(keys, D)`` with ``keys`` a
+    keyframe's ``x, v, b`` (``D`` block-diagonal, 15 x 15) or one other key. Same rows
+    as one factor per key (the three keys share their keyframe's clique anyway, through
+    the IMU factor), a third of the factors to build and eliminate."""
+    by_index: dict[int, dict[str, int]] = {}
+    out: list[tuple[list[int], FloatArray]] = []
+    for k in keys:
+        sym = gtsam.Symbol(k)
+        c = chr(sym.chr())
+        if c in "xvb":
+            by_index.setdefault(int(sym.index()), {})[c] = k
+        else:
+            out.append(([k], np.diag(scale[k])))
+    for trio in by_index.values():
+        if len(trio) != 3:
+            out.extend(([k], np.diag(scale[k])) for k in trio.values())
+            continue
+        ks = [trio["x"], trio["v"], trio["b"]]
+        out.append((ks, np.diag(np.concatenate([scale[k] for k in ks]))))
+    return out
+
+
+class LevenbergMarquardt:
+    """Levenberg-Marquardt on one nonlinear system, its state kept between runs.
+
+    Each iteration linearises at the current values and solves the damped least-squares
+    problem ``min |J dx + r|^2 + lambda |D dx|^2``, retracts, and accepts the step if
+    the error decreased; ``lambda`` is multiplied by 10 after a failure and divided by
+    10 after an iteration that succeeded at its first trial (not below ``lambda_min``).
+    ``scaling="identity"``: ``D = I`` (damping rows ``sqrt(lambda) I`` on the whitened
+    system). ``scaling="marquardt"``: ``D^2 = diag(J^T J)`` at the first linearisation,
+    floored at ``diagonal_floor`` and then held ([Marquardt] 1963, [More] 1978),
+    scale-invariant across variables whose information differs by ~15 orders of
+    magnitude (attitude from gravity and field vs horizontal position from the IMU chain
+    alone). Identity damping freezes the weakly observed directions: good when the
+    initial values are good there (measured: navigation grade, noise-free flights), bad
+    when they are far off (uncalibrated MEMS: see ``FactorGraphConfig.batch_scaling``).
+    A floor on ``lambda`` matters: along the nearly unobservable horizontal position an
+    undamped Gauss-Newton step couples through the rotation and fails. A run stops when
+    the error decrease is below ``rel_tol * error + abs_tol`` or, with
+    ``velocity_tol_mps``, when an accepted step at the damping floor (a step that
+    damping did not shorten) moves no velocity variable by more than that (m/s, any
+    axis), or after ``max_iterations``.
+
+    ``linear_solver="cholesky"`` solves each damped step by multifrontal Cholesky
+    (gtsam's default ``EliminatePreferCholesky``) and falls back to QR for that step when
+    Cholesky reports an indeterminate system, and for every later step damped no more
+    than that one (less damping only worsens the conditioning; measured: the
+    identity-damped initialisation chunks failed Cholesky at 10 of 11 steps, each failure
+    costing 1.4 ms before the 2.4 ms QR step); ``"qr"`` always uses QR. The damping rows
+    make every step's system positive definite, and measured on the paper-part hour the
+    Cholesky steps equal the QR steps to 6e-8 m / 3e-9 m/s at ``lambda = 1e-3`` (3.5e-5
+    m/s at ``1e-7``) in 150 instead of 220 ms. Undamped (the marginals), Cholesky fails
+    on these graphs: :class:`~inswind.estimators.fgo.QrMarginals` stays QR.
+
+    The system may not change between runs (re-made factors need a new solver): ``D``
+    and the error of the last solution are kept.
+    """
+
+    def __init__(
+        self,
+        graph: NonlinearSystem,
+        *,
+        rel_tol: float = 1e-4,
+        abs_tol: float = 1e-3,
+        ordering: gtsam.Ordering | None = None,
+        lambda_initial: float = 1e-4,
+        lambda_min: float = 1e-7,
+        diagonal_floor: float = 1e-6,
+        velocity_tol_mps: float | None = None,
+        scaling: Literal["marquardt", "identity"] = "identity",
+        log: list[tuple[int, float, float, float]] | None = None,
+        linear_solver: Literal["cholesky", "qr"] = "cholesky",
+    ) -> None:
+        self.graph = graph
+        self.rel_tol, self.abs_tol = rel_tol, abs_tol
+        self.ordering = ordering
+        self.lam = lambda_initial
+        self.lambda_min = lambda_min
+        self.diagonal_floor = diagonal_floor
+        self.velocity_tol_mps = velocity_tol_mps
+        self.scaling = scaling
+        self.log = log
+        self.linear_solver = linear_solver
+        self.qr_below = 0.0  # Cholesky failed at this lambda: QR at once for lambda <= it
+        self.qr_fallbacks = 0
+        self._scale: dict[int, FloatArray] = {}
+        self._damping: dict[float, gtsam.GaussianFactorGraph] = {}
+        self._groups: list[tuple[list[int], FloatArray]] = []
+        self._keys: list[int] = []
+        self._dims: dict[int, int] = {}
+        self._v_keys: list[int] = []
+        self._last: tuple[gtsam.Values, float] | None = None  # last solution, its error
+
+    def _damped(self, lin: gtsam.GaussianFactorGraph, lam: float
+                ) -> gtsam.GaussianFactorGraph:
+        d = self._damping.get(lam)
+        if d is None:  # lambda takes few distinct values (powers of ten): build once each
+            if not self._groups:
+                self._groups.extend(_damping_groups(self._keys, self._scale))
+            dims = self._dims
+            d = gtsam.GaussianFactorGraph()
+            s = math.sqrt(lam)
+            unit: dict[int, gtsam.noiseModel.Unit] = {}
+            zeros: dict[int, FloatArray] = {}
+            for ks, D in self._groups:
+                n = D.shape[0]
+                z = zeros.get(n)
+                if z is None:
+                    z = zeros[n] = np.zeros(n)
+                u = unit.get(n)
+                if u is None:
+                    u = unit[n] = gtsam.noiseModel.Unit.Create(n)
+                if len(ks) == 1:
+                    d.add(gtsam.JacobianFactor(ks[0], s * D, z, u))
+                else:
+                    n0, n1 = dims[ks[0]], dims[ks[1]]
+                    d.add(gtsam.JacobianFactor(ks[0], s * D[:, :n0], ks[1],
+                                               s * D[:, n0:n0 + n1], ks[2],
+                                               s * D[:, n0 + n1:], z, u))
+            self._damping[lam] = d
+        out = gtsam.GaussianFactorGraph()  # shares the factors (elimination copies them)
+        out.push_back(lin)
+        out.push_back(d)
+        return out
+
+    def _solve_step(self, lin: gtsam.GaussianFactorGraph, lam: float) -> gtsam.VectorValues:
+        system = self._damped(lin, lam)
+        if self.linear_solver == "cholesky" and lam > self.qr_below:
+            try:
+                return system.eliminateMultifrontal(self.ordering).optimize()
+            except RuntimeError:  # indeterminate for Cholesky: this step by QR,
+                self.qr_fallbacks += 1  # and every step damped no more than this one
+                self.qr_below = lam
+                return system.eliminateMultifrontal(self.ordering,
+                                                    gtsam.EliminateQR).optimize()
+        if self.linear_solver == "cholesky":
+            self.qr_fallbacks += 1  # a step below a failed lambda: QR directly
+        return system.eliminateMultifrontal(self.ordering, gtsam.EliminateQR).optimize()
+
+    def run(self, values: gtsam.Values, max_iterations: int = 30
+            ) -> tuple[gtsam.Values, dict[str, float]]:
+        """Up to ``max_iterations`` iterations from ``values`` (the keys must stay those
+        of the first run). Returns the solution and this run's ``{"iterations",
+        "trials", "error0", "error", "converged", "time_s", "qr_fallbacks"}``
+        (``qr_fallbacks``: damped steps solved by QR although Cholesky was asked for,
+        after a failure or below a failed ``lambda``)."""
+        t0 = time.perf_counter()
+        if not self._keys:
+            self._keys = [int(k) for k in values.keys()]
+            self._dims = {k: _key_dim(k) for k in self._keys}
+            self._v_keys = [k for k in self._keys if chr(gtsam.Symbol(k).chr()) == "v"]
+        if self._last is not None and self._last[0] is values:
+            err = self._last[1]  # continuing from the last run's solution
+        else:
+            err = float(self.graph.error(values))
+        err0 = err
+        qr0 = self.qr_fallbacks
+        want_dv = self.velocity_tol_mps is not None or self.log is not None
+        it = trials = 0
+        done = False
+        for it in range(1, max_iterations + 1):
+            lin = self.graph.linearize(values)
+            if self.ordering is None:
+                self.ordering = gtsam.Ordering.ColamdGaussianFactorGraph(lin)
+            if not self._scale:  # D from the first linearisation, then held (any fixed
+                # D > 0 is a valid Levenberg-Marquardt scaling; re-computing it cost 0.1 s
+                # per iteration)
+                if self.scaling == "marquardt":
+                    self._scale.update({k: np.sqrt(np.maximum(d, self.diagonal_floor))
+                                        for k, d in jacobian_diagonal(lin, self._dims).items()})
+                else:
+                    self._scale.update({k: np.ones(n) for k, n in self._dims.items()})
+            accepted = failed = False
+            done = False
+            while self.lam <= 1e8:
+                lam = self.lam
+                trials += 1
+                try:
+                    delta = self._solve_step(lin, lam)
+                except RuntimeError:
+                    self.lam = lam * 10.0
+                    failed = True
+                    continue
+                new = values.retract(delta)
+                new_err = float(self.graph.error(new))
+                dv = (max((float(np.abs(delta.at(k)).max()) for k in self._v_keys),
+                          default=0.0) if want_dv else math.inf)
+                if self.log is not None:
+                    self.log.append((it, lam, new_err, dv))
+                if math.isfinite(new_err) and new_err < err:
+                    accepted = True
+                    values = new
+                    done = ((err - new_err) <= self.rel_tol * err + self.abs_tol
+                            or (self.velocity_tol_mps is not None and lam <= self.lambda_min
+                                and dv <= self.velocity_tol_mps))
+                    err = new_err
+                    if not failed:  # keep a lambda that was needed; relax one that was not
+                        self.lam = max(lam / 10.0, self.lambda_min)
+                    break
+                self.lam = lam * 10.0
+                failed = True
+            if not accepted or done:
+                break
+        self._last = (values, err)
+        return values, {"iterations": float(it), "trials": float(trials),
+                        "error0": float(err0), "error": float(err),
+                        "converged": float(done or not accepted),
+                        "time_s": time.perf_counter() - t0,
+                        "qr_fallbacks": float(self.qr_fallbacks - qr0)}
+
+
+def solve_levenberg_marquardt(
+    graph: NonlinearSystem,
+    values: gtsam.Values,
+    max_iterations: int = 30,
+    rel_tol: float = 1e-4,
+    abs_tol: float = 1e-3,
+    ordering: gtsam.Ordering | None = None,
+    lambda_initial: float = 1e-4,
+    lambda_min: float = 1e-7,
+    diagonal_floor: float = 1e-6,
+    velocity_tol_mps: float | None = None,
+    scaling: Literal["marquardt", "identity"] = "identity",
+    log: list[tuple[int, float, float, float]] | None = None,
+    linear_solver: Literal["cholesky", "qr"] = "cholesky",
+) -> tuple[gtsam.Values, dict[str, float]]:
+    """One :meth:`LevenbergMarquardt.run` of a new solver (see the class for the
+    algorithm, its options and what it returns)."""
+    lm = LevenbergMarquardt(graph, rel_tol=rel_tol, abs_tol=abs_tol, ordering=ordering,
+                            lambda_initial=lambda_initial, lambda_min=lambda_min,
+                            diagonal_floor=diagonal_floor, velocity_tol_mps=velocity_tol_mps,
+                            scaling=scaling, log=log, linear_solver=linear_solver)
+    return lm.run(values, max_iterations)
