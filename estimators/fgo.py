@@ -132,10 +132,7 @@ class QrMarginals:
             lf = lin.at(i)
             if lf is None:
                 continue
-            lp = gtsam.Values()
-            for k in lf.keys():
-                _copy_value(lp, values, int(k))
-            nl.add(gtsam.LinearContainerFactor(lf, lp))
+            nl.add(gtsam.LinearContainerFactor(lf, values.extract(list(lf.keys()))))
         p = gtsam.ISAM2Params()
         p.setFactorization("QR")
         p.enableRelinearization = False
@@ -799,15 +796,12 @@ class _Batch:
         if a == 0:
             for i in by_hi.get(-1, ()):
                 g.add(self.graph.at(i))
-        vals = gtsam.Values()
-        for k in range(a, b + 1):
-            kf = self.kfs[k]
-            vals.insert(kf.x, est.atPose3(kf.x))
-            vals.insert(kf.v, est.atVector(kf.v))
-            vals.insert(kf.b, est.atConstantBias(kf.b))
+        # one C++ copy (inserting key by key from Python costs ~25 us per bias: pybind
+        # tries gtsam's 60 ``insert`` overloads in turn)
+        keys = [key for kf in self.kfs[a:b + 1] for key in (kf.x, kf.v, kf.b)]
         if needs_globals:
-            for key in self.b.global_keys():
-                _copy_value(vals, est, key)
+            keys.extend(self.b.global_keys())
+        vals = est.extract(keys)
         if a > 0:
             # hold the previous chunk's last keyframe (and the flight constants) fixed:
             # the priors are far tighter than one IMU interval (~1 mm, 0.1 mrad), so the

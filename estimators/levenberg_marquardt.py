@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import gtsam
@@ -67,28 +68,62 @@ def jacobian_diagonal(lin: gtsam.GaussianFactorGraph, dims: dict[int, int]
     return acc
 
 
-def _damping_groups(keys: list[int], scale: dict[int, FloatArray]
-                    ) -> list[tuple[list[int], FloatArray]]:
-    """The damping rows ``D`` grouped per keyframe: ``(keys, D)`` with ``keys`` a
-    keyframe's ``x, v, b`` (``D`` block-diagonal, 15 x 15) or one other key. Same rows
-    as one factor per key (the three keys share their keyframe's clique anyway, through
-    the IMU factor), a third of the factors to build and eliminate."""
-    by_index: dict[int, dict[str, int]] = {}
-    out: list[tuple[list[int], FloatArray]] = []
-    for k in keys:
-        sym = gtsam.Symbol(k)
-        c = chr(sym.chr())
-        if c in "xvb":
-            by_index.setdefault(int(sym.index()), {})[c] = k
-        else:
-            out.append(([k], np.diag(scale[k])))
-    for trio in by_index.values():
-        if len(trio) != 3:
-            out.extend(([k], np.diag(scale[k])) for k in trio.values())
-            continue
-        ks = [trio["x"], trio["v"], trio["b"]]
-        out.append((ks, np.diag(np.concatenate([scale[k] for k in ks]))))
-    return out
+@dataclass(frozen=True)
+class _DampingRows:
+    """The damping rows ``D`` (diagonal) grouped per keyframe: ``trios`` the keys ``(x, v,
+    b)`` of each keyframe with all three, ``d_trio`` their diagonals stacked
+    ``(len(trios), 15)`` (pose 6, velocity 3, bias 6); ``singles`` every other key with its
+    diagonal. One factor per keyframe: same rows as one factor per key (the three keys
+    share their keyframe's clique anyway, through the IMU factor), a third of the factors
+    to build and eliminate."""
+
+    trios: list[tuple[int, int, int]]
+    d_trio: FloatArray
+    singles: list[tuple[int, FloatArray]]
+
+    @staticmethod
+    def of(keys: list[int], scale: dict[int, FloatArray]) -> _DampingRows:
+        by_index: dict[int, dict[str, int]] = {}
+        singles: list[tuple[int, FloatArray]] = []
+        for k in keys:
+            sym = gtsam.Symbol(k)
+            c = chr(sym.chr())
+            if c in "xvb":
+                by_index.setdefault(int(sym.index()), {})[c] = k
+            else:
+                singles.append((k, scale[k]))
+        trios: list[tuple[int, int, int]] = []
+        for trio in by_index.values():
+            if len(trio) != 3 or any(scale[k].size != n for k, n in
+                                     ((trio["x"], 6), (trio["v"], 3), (trio["b"], 6))):
+                singles.extend((k, scale[k]) for k in trio.values())
+                continue
+            trios.append((trio["x"], trio["v"], trio["b"]))
+        d_trio = (np.array([np.concatenate([scale[k] for k in t]) for t in trios])
+                  if trios else np.zeros((0, 15)))
+        return _DampingRows(trios, d_trio, singles)
+
+    def graph(self, lam: float) -> gtsam.GaussianFactorGraph:
+        """The rows ``sqrt(lam) D`` as unit-noise Jacobian factors with zero right-hand
+        side (the trios' blocks made at once as arrays: ~7 instead of ~11 us per
+        factor)."""
+        s = math.sqrt(lam)
+        d = gtsam.GaussianFactorGraph()
+        n = len(self.trios)
+        if n:
+            M = np.zeros((n, 15, 15))
+            i = np.arange(15)
+            M[:, i, i] = s * self.d_trio
+            A_x = np.ascontiguousarray(M[:, :, :6])
+            A_v = np.ascontiguousarray(M[:, :, 6:9])
+            A_b = np.ascontiguousarray(M[:, :, 9:])
+            z, u = np.zeros(15), gtsam.noiseModel.Unit.Create(15)
+            for j, (kx, kv, kb) in enumerate(self.trios):
+                d.add(gtsam.JacobianFactor(kx, A_x[j], kv, A_v[j], kb, A_b[j], z, u))
+        for k, dk in self.singles:
+            d.add(gtsam.JacobianFactor(k, np.diag(s * dk), np.zeros(dk.size),
+                                       gtsam.noiseModel.Unit.Create(dk.size)))
+        return d
 
 
 class LevenbergMarquardt:
@@ -157,7 +192,7 @@ class LevenbergMarquardt:
         self.qr_fallbacks = 0
         self._scale: dict[int, FloatArray] = {}
         self._damping: dict[float, gtsam.GaussianFactorGraph] = {}
-        self._groups: list[tuple[list[int], FloatArray]] = []
+        self._rows: _DampingRows | None = None
         self._keys: list[int] = []
         self._dims: dict[int, int] = {}
         self._v_keys: list[int] = []
@@ -167,29 +202,9 @@ class LevenbergMarquardt:
                 ) -> gtsam.GaussianFactorGraph:
         d = self._damping.get(lam)
         if d is None:  # lambda takes few distinct values (powers of ten): build once each
-            if not self._groups:
-                self._groups.extend(_damping_groups(self._keys, self._scale))
-            dims = self._dims
-            d = gtsam.GaussianFactorGraph()
-            s = math.sqrt(lam)
-            unit: dict[int, gtsam.noiseModel.Unit] = {}
-            zeros: dict[int, FloatArray] = {}
-            for ks, D in self._groups:
-                n = D.shape[0]
-                z = zeros.get(n)
-                if z is None:
-                    z = zeros[n] = np.zeros(n)
-                u = unit.get(n)
-                if u is None:
-                    u = unit[n] = gtsam.noiseModel.Unit.Create(n)
-                if len(ks) == 1:
-                    d.add(gtsam.JacobianFactor(ks[0], s * D, z, u))
-                else:
-                    n0, n1 = dims[ks[0]], dims[ks[1]]
-                    d.add(gtsam.JacobianFactor(ks[0], s * D[:, :n0], ks[1],
-                                               s * D[:, n0:n0 + n1], ks[2],
-                                               s * D[:, n0 + n1:], z, u))
-            self._damping[lam] = d
+            if self._rows is None:
+                self._rows = _DampingRows.of(self._keys, self._scale)
+            d = self._damping[lam] = self._rows.graph(lam)
         out = gtsam.GaussianFactorGraph()  # shares the factors (elimination copies them)
         out.push_back(lin)
         out.push_back(d)
