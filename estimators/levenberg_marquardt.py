@@ -30,7 +30,8 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LevenbergMarquardt", "jacobian_diagonal", "solve_levenberg_marquardt"]
+__all__ = ["LevenbergMarquardt", "jacobian_diagonal", "keyframe_dissection_ordering",
+           "solve_levenberg_marquardt"]
 
 FloatArray = NDArray[np.float64]
 
@@ -47,6 +48,51 @@ class NonlinearSystem(Protocol):
 def _key_dim(key: int) -> int:
     c = chr(gtsam.Symbol(key).chr())
     return 6 if c in "xb" else 9 if c == "s" else 3
+
+
+def keyframe_dissection_ordering(keys: list[int], leaf: int = 8) -> gtsam.Ordering:
+    """Nested-dissection elimination order for a keyframe chain.
+
+    Keys ``x``, ``v``, ``b`` with one symbol index are one keyframe; keyframes of
+    consecutive indexes are linked (the IMU factors), so the graph is a chain (plus any
+    other keys, the flight constants, linked to many keyframes). The chain is ordered by
+    recursive bisection: each half first, then the keyframe between them (a separator),
+    down to runs of ``leaf`` keyframes in time order; every other key comes last. Any
+    order gives the same solution; this one gives a balanced elimination tree. Measured
+    on the damped whole-flight system of the paper-part hour (3633 keyframes, Cholesky):
+    125 ms per elimination against 159 ms with COLAMD and 170 ms in time order, the steps
+    equal to 3e-14 m/s. (GTSAM's own METIS nested dissection was faster still, 89 ms, but
+    gtsam 4.3.0 corrupts its heap with it on a disconnected graph.)
+    """
+    by_index: dict[int, list[int]] = {}
+    rest: list[int] = []
+    for k in keys:
+        sym = gtsam.Symbol(k)
+        if chr(sym.chr()) in "xvb":
+            by_index.setdefault(int(sym.index()), []).append(k)
+        else:
+            rest.append(k)
+    idx = sorted(by_index)
+    out: list[int] = []
+    stack: list[tuple[int, int, bool]] = [(0, len(idx), False)]
+    while stack:  # iterative: (lo, hi, emit-separator-only)
+        lo, hi, sep = stack.pop()
+        if sep:
+            out.extend(sorted(by_index[idx[lo]]))
+            continue
+        if hi - lo <= leaf:
+            for i in range(lo, hi):
+                out.extend(sorted(by_index[idx[i]]))
+            continue
+        mid = (lo + hi) // 2
+        # pushed in reverse: left half, right half, then the separator
+        stack.append((mid, mid + 1, True))
+        stack.append((mid + 1, hi, False))
+        stack.append((lo, mid, False))
+    o = gtsam.Ordering()
+    for k in out + sorted(rest):
+        o.push_back(k)
+    return o
 
 
 def jacobian_diagonal(lin: gtsam.GaussianFactorGraph, dims: dict[int, int]

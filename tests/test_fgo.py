@@ -541,3 +541,77 @@ def test_batch_chunks_with_frozen_constants_match_held_priors(synthetic, monkeyp
     # difference to 6e-5 m/s (measured; the layer sigma is 0.34 m/s)
     for a, b in zip(frozen.layers, held.layers, strict=True):
         assert abs(a.u_mps - b.u_mps) < 2e-4 and abs(a.v_mps - b.v_mps) < 2e-4
+
+
+@pytest.mark.parametrize("scaling", ["identity", "marquardt"])
+def test_levenberg_marquardt_resumed_reaches_closed_form(scaling) -> None:
+    """A solve stopped after one iteration and continued by the same solver (its damping
+    and scaling kept) reaches the closed-form solution, and the continued run starts
+    from the first run's error."""
+    from inswind.estimators.levenberg_marquardt import LevenbergMarquardt
+
+    g, init, truth, v = _lm_problem()
+    lm = LevenbergMarquardt(g, rel_tol=1e-12, abs_tol=1e-14, scaling=scaling)
+    mid, info1 = lm.run(init, 1)
+    assert info1["iterations"] == 1 and info1["error"] < info1["error0"]
+    sol, info2 = lm.run(mid, 50)
+    assert info2["error0"] == info1["error"]
+    for k, T in truth.items():
+        np.testing.assert_allclose(sol.atPose3(k).matrix(), T, atol=1e-7)
+    np.testing.assert_allclose(sol.atVector(v), 1.6, atol=1e-9)
+
+
+def test_keyframe_dissection_ordering_solves_a_chain_exactly() -> None:
+    """The nested-dissection order holds every key once, the flight constants last, each
+    half's keys before its separator keyframe; eliminating a linear keyframe chain (plus
+    one constant linked to every keyframe) in that order gives numpy's dense
+    least-squares solution."""
+    import gtsam
+
+    from inswind.estimators.levenberg_marquardt import keyframe_dissection_ordering
+
+    rng = np.random.default_rng(3)
+    n = 37
+    keys = [(int(gtsam.symbol("x", i)), int(gtsam.symbol("v", i)), int(gtsam.symbol("b", i)))
+            for i in range(n)]
+    h = int(gtsam.symbol("h", 0))
+    dims = {"x": 6, "v": 3, "b": 6, "h": 3}
+    flat = [k for trio in keys for k in trio] + [h]
+    col: dict[int, int] = {}
+    for k in flat:
+        col[k] = sum(dims[chr(gtsam.Symbol(j).chr())] for j in col)
+    ncol = sum(dims[chr(gtsam.Symbol(k).chr())] for k in flat)
+    g = gtsam.GaussianFactorGraph()
+    rows, rhs = [], []
+
+    def add(ks: list[int], m: int) -> None:
+        As = [rng.normal(size=(m, dims[chr(gtsam.Symbol(k).chr())])) for k in ks]
+        b = rng.normal(size=m)
+        args: list[object] = []
+        for k, A in zip(ks, As, strict=True):
+            args += [k, A]
+        g.add(gtsam.JacobianFactor(*args, b, gtsam.noiseModel.Unit.Create(m)))
+        row = np.zeros((m, ncol))
+        for k, A in zip(ks, As, strict=True):
+            row[:, col[k]:col[k] + A.shape[1]] = A
+        rows.append(row)
+        rhs.append(b)
+
+    for i in range(n):
+        x, v, b = keys[i]
+        add([x, v, h], 10)                            # per keyframe, with the constant
+        add([b, v], 9)
+        if i:                                         # the chain links
+            add([keys[i - 1][0], keys[i - 1][1], x], 9)
+            add([keys[i - 1][2], b], 6)
+    order = keyframe_dissection_ordering(flat[::-1], leaf=4)
+    got = [int(order.at(i)) for i in range(order.size())]
+    assert sorted(got) == sorted(flat) and got[-1] == h
+    mid = n // 2  # the top separator comes after both halves
+    assert max(got.index(k) for trio in keys for k in trio if trio != keys[mid]) < min(
+        got.index(k) for k in keys[mid])
+    delta = g.eliminateMultifrontal(order).optimize()
+    x_ref = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+    for k in flat:
+        np.testing.assert_allclose(delta.at(k), x_ref[col[k]:col[k] + len(delta.at(k))],
+                                   atol=1e-9)
