@@ -880,6 +880,32 @@ class _Batch:
             self.imu[k][1].n_gravity = g
         self.b.adaptive = copy.deepcopy(adaptive)
 
+    def whitened_residuals(self, est: gtsam.Values, idx: list[int]) -> list[FloatArray]:
+        """:meth:`MeasurementRecord.whitened_residual` of the records ``self.records[j]``,
+        ``j`` in ``idx``, the magnetometer ones computed at once
+        (:meth:`MagnetometerBlock.residuals`: no Python factor call each)."""
+        out: list[FloatArray | None] = [None] * len(idx)
+        mag: list[int] = []
+        params = []
+        for n, j in enumerate(idx):
+            r = self.records[j][1]
+            if r.mag_params is not None and r.p_t is not None:
+                mag.append(n)
+                params.append(r.mag_params(r.scale, r.p_t))
+            else:
+                out[n] = r.whitened_residual(est)
+        if params:
+            try:
+                block = MagnetometerBlock(params)
+            except ValueError:  # mixed keys or kernels: one by one
+                for n in mag:
+                    out[n] = self.records[idx[n]][1].whitened_residual(est)
+            else:
+                e = block.residuals(est)
+                for m, n in enumerate(mag):
+                    out[n] = e[m] / self.records[idx[n]][1].nominal_sigma
+        return out  # type: ignore[return-value]
+
     def nominal_error(self, est: gtsam.Values) -> float:
         """The objective with every barometer/magnetometer factor at its *nominal* sigma.
 
@@ -887,12 +913,19 @@ class _Batch:
         objectives would favour the one that inflated its sigmas. Each measurement factor's
         term is replaced by ``rho(|r|)`` with ``r`` its residual whitened by the nominal
         sigma (:meth:`MeasurementRecord.whitened_residual`) and ``rho`` the factor's
-        kernel (``x^2 / 2``, or Huber's ``k |x| - k^2 / 2`` beyond ``k``).
+        kernel (``x^2 / 2``, or Huber's ``k |x| - k^2 / 2`` beyond ``k``): the graph
+        without the measurement factors, plus the measurement terms.
         """
         k = 1.345
-        total = float(self.graph.error(est))
-        for _, r in self.records:
-            x = float(np.linalg.norm(r.whitened_residual(est)))
+        skip = {i for i, _ in self.records}
+        rest = gtsam.NonlinearFactorGraph()
+        for i in range(self.graph.size()):
+            if i not in skip:
+                rest.add(self.graph.at(i))
+        total = float(rest.error(est))
+        wr = self.whitened_residuals(est, list(range(len(self.records))))
+        for (_, r), w in zip(self.records, wr, strict=True):
+            x = float(np.linalg.norm(w))
             if self.cfg.robust_kernel == "huber" and r.kind in ("baro", "mag") and x > k:
                 rho = k * x - 0.5 * k * k
             elif self.cfg.robust_kernel == "cauchy" and r.kind in ("baro", "mag"):
@@ -900,7 +933,7 @@ class _Batch:
                 rho = 0.5 * c * c * math.log1p((x / c) ** 2)
             else:
                 rho = 0.5 * x * x
-            total += rho - float(r.factor.error(est))
+            total += rho
         return total
 
     def _initialise_best(self) -> tuple[gtsam.Values, dict[int, FloatArray]]:
@@ -976,11 +1009,10 @@ class _Batch:
             counts["stalled_chunks"] += int(not info["converged"])
             counts["chunks"] += 1
             est.update(sol)
-            for k in range(done + 1, end + 1):
-                for j in by_kf.get(k, ()):
-                    r = self.records[j][1]
-                    if r.kind in ("baro", "mag"):
-                        self.b.observe_residual(r.kind, r.whitened_residual(est))
+            new = [j for k in range(done + 1, end + 1) for j in by_kf.get(k, ())
+                   if self.records[j][1].kind in ("baro", "mag")]
+            for j, w in zip(new, self.whitened_residuals(est, new), strict=True):
+                self.b.observe_residual(self.records[j][1].kind, w)
             done = end
         return est, counts
 

@@ -118,6 +118,10 @@ class MagnetometerBlock:
             return 0.5 * k2 * np.log1p(r * r / k2), k2 / (k2 + r * r)
         raise ValueError(f"unknown robust kernel {self.robust!r}")
 
+    def residuals(self, values: gtsam.Values) -> FloatArray:
+        """Unwhitened errors ``e_i`` (n, 3), tesla (each factor's ``unwhitenedError``)."""
+        return self._residuals(values)[2]
+
     def error(self, values: gtsam.Values) -> float:
         """Sum of the factors' errors (GTSAM's ``NoiseModelFactor::error``)."""
         _, _, e = self._residuals(values)

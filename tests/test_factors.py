@@ -438,7 +438,8 @@ def test_frozen_magnetometer_factor_equals_custom_factor(robust) -> None:
 def test_magnetometer_block_equals_gtsam_linearisation(robust, constants) -> None:
     """The vectorised block (``estimators/mag_block.py``) against GTSAM's own
     linearisation and error of the same custom factors, far from their minimum (the
-    robust kernels' outer branches active): whitened Jacobian, right-hand side, error."""
+    robust kernels' outer branches active): whitened Jacobian, right-hand side, error,
+    unwhitened residuals."""
     from inswind.estimators.mag_block import MagnetometerBlock, MagnetometerParams, SplitGraph
 
     rng = np.random.default_rng(2)
@@ -462,6 +463,8 @@ def test_magnetometer_block_equals_gtsam_linearisation(robust, constants) -> Non
         params.append(MagnetometerParams(k, m_b, b_t, sigma, M, hi_key, fe_key, robust))
     split = SplitGraph(gtsam.NonlinearFactorGraph(), MagnetometerBlock(params))
     assert split.error(v) == pytest.approx(g.error(v), rel=1e-12)
+    e_gtsam = np.array([np.asarray(g.at(i).unwhitenedError(v)) for i in range(g.size())])
+    np.testing.assert_allclose(split.block.residuals(v), e_gtsam, rtol=1e-12, atol=1e-20)
     assert g.error(v) > 100.0  # far from the minimum: a real comparison
     A1, b1 = g.linearize(v).jacobian()
     A2, b2 = split.linearize(v).jacobian()
