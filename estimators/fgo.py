@@ -703,6 +703,7 @@ class _Batch:
         est = solve(lm, est, self.cfg.batch_max_iterations)
         if maybe_refresh(est):        # and once more if the solve still moved them
             est = solve(solver(), est, 5)
+        del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
         t_solve = time.perf_counter()
         self.result = est
         try:

@@ -251,6 +251,10 @@ class LevenbergMarquardt:
             if self._rows is None:
                 self._rows = _DampingRows.of(self._keys, self._scale)
             d = self._damping[lam] = self._rows.graph(lam)
+            # keep the three lambdas nearest this one (each whole-flight set of rows is
+            # ~9 MB: 3633 dense 15 x 15 blocks)
+            for far in sorted(self._damping, key=lambda x: -abs(math.log(x / lam)))[:-3]:
+                del self._damping[far]
         out = gtsam.GaussianFactorGraph()  # shares the factors (elimination copies them)
         out.push_back(lin)
         out.push_back(d)
