@@ -120,35 +120,36 @@ class WindSample:
 
 
 class QrMarginals:
-    """Joint marginal covariances of a nonlinear graph at a solution, by QR (ISAM2).
+    """Joint marginal covariances of a nonlinear graph at a solution, by QR.
 
-    The graph is linearised from Python (no callback copies, see
-    :mod:`inswind.estimators.levenberg_marquardt`), each
-    Gaussian factor wrapped in a ``LinearContainerFactor`` with its own keys' values, and
-    eliminated once by an ``ISAM2`` with QR factorisation (GTSAM's ``Marginals`` uses
-    Cholesky, which fails on the INS's nearly unobservable horizontal position).
+    The graph (a ``NonlinearFactorGraph`` or a :class:`SplitGraph`) is linearised from
+    Python (no callback copies, see :mod:`inswind.estimators.levenberg_marquardt`) and
+    eliminated once by multifrontal QR in the keyframe chain's nested-dissection order
+    (:func:`keyframe_dissection_ordering`; GTSAM's ``Marginals`` uses Cholesky, which
+    fails on the INS's nearly unobservable horizontal position). :meth:`joint` takes
+    the keys' joint marginal from the Bayes tree (``GaussianBayesTree.joint``, its
+    shortcuts eliminated by QR too) and inverts its information. Measured on the
+    paper-part hour, 71 layer covariances: 0.23 s instead of 0.60 s with an ``ISAM2``
+    holding the same factors (its own ordering, a deeper tree), equal to 1.2e-7 of each
+    matrix's largest entry.
     """
 
-    def __init__(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
+    def __init__(self, graph: gtsam.NonlinearFactorGraph | SplitGraph,
+                 values: gtsam.Values) -> None:
         lin = graph.linearize(values)
-        nl = gtsam.NonlinearFactorGraph()
-        for i in range(lin.size()):
-            lf = lin.at(i)
-            if lf is None:
-                continue
-            nl.add(gtsam.LinearContainerFactor(lf, values.extract(list(lf.keys()))))
-        p = gtsam.ISAM2Params()
-        p.setFactorization("QR")
-        p.enableRelinearization = False
-        self._isam = gtsam.ISAM2(p)
-        self._isam.update(nl, values)
+        order = keyframe_dissection_ordering([int(k) for k in values.keys()])
+        self._tree = lin.eliminateMultifrontal(order, gtsam.EliminateQR)
 
     def joint(self, keys: list[int]) -> FloatArray:
         """Joint covariance (sum of key dims squared), blocks in ``keys`` order."""
-        kv = gtsam.KeyVector()
+        o = gtsam.Ordering()
         for k in keys:
-            kv.append(int(k))
-        return np.asarray(self._isam.jointMarginalCovariance(kv).fullMatrix())
+            o.push_back(int(k))
+        A, _ = self._tree.joint([int(k) for k in keys], gtsam.EliminateQR).jacobian(o)
+        try:
+            return np.asarray(np.linalg.inv(A.T @ A))
+        except np.linalg.LinAlgError as exc:
+            raise RuntimeError(f"joint marginal information is singular: {exc}") from exc
 
 
 def _C_tn(origin: Any, lat: float, lon: float) -> FloatArray:
@@ -707,7 +708,7 @@ class _Batch:
         t_solve = time.perf_counter()
         self.result = est
         try:
-            self.marginals = QrMarginals(self.graph, est)
+            self.marginals = QrMarginals(self._split_graph(), est)
         except RuntimeError as exc:
             self.marginals = None
             self.stats["marginals_error"] = f"{type(exc).__name__}: {str(exc)[:120]}"

@@ -615,3 +615,29 @@ def test_keyframe_dissection_ordering_solves_a_chain_exactly() -> None:
     for k in flat:
         np.testing.assert_allclose(delta.at(k), x_ref[col[k]:col[k] + len(delta.at(k))],
                                    atol=1e-9)
+
+
+def test_qr_marginals_of_a_random_walk() -> None:
+    """Joint marginals of a velocity random walk (prior sigma0 on v0, steps sigma_w):
+    ``Cov(v_i, v_j) = (sigma0^2 + min(i, j) sigma_w^2) I``, for keys far apart in the
+    chain and given out of order."""
+    import gtsam
+
+    from inswind.estimators.fgo import QrMarginals
+
+    s0, sw, n = 2.0, 0.5, 40
+    keys = [int(gtsam.symbol("v", i)) for i in range(n)]
+    g = gtsam.NonlinearFactorGraph()
+    g.add(gtsam.PriorFactorVector(keys[0], np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, s0)))
+    vals = gtsam.Values()
+    vals.insert(keys[0], np.zeros(3))
+    for i in range(1, n):
+        g.add(gtsam.BetweenFactorVector(keys[i - 1], keys[i], np.zeros(3),
+                                        gtsam.noiseModel.Isotropic.Sigma(3, sw)))
+        vals.insert(keys[i], np.full(3, 0.1 * i))
+    pick = [33, 2, 17]
+    P = QrMarginals(g, vals).joint([keys[i] for i in pick])
+    for a, i in enumerate(pick):
+        for b, j in enumerate(pick):
+            np.testing.assert_allclose(P[3 * a:3 * a + 3, 3 * b:3 * b + 3],
+                                       (s0**2 + min(i, j) * sw**2) * np.eye(3), atol=1e-9)
