@@ -7,7 +7,8 @@ with tiny changes).
 
 Prints each seed's layer-wind scores against the air and the pooled ones (mean vector
 error, median NEES, 95 % coverage; layers faster than 150 m/s counted apart, since the
-implausible-speed rule covers them by construction). Seeds run in two processes.
+implausible-speed rule covers them by construction). Seeds run in ``--jobs`` processes
+(default 2; 1 runs them one after another in this process).
 """
 
 from __future__ import annotations
@@ -42,11 +43,16 @@ def main() -> None:
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--mode", choices=["fixed_lag", "batch"], default="fixed_lag")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (1: none)")
     a = ap.parse_args()
     over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.set)}
     seeds = [int(x) for x in a.seeds.split(",")]
-    with ProcessPoolExecutor(max_workers=2) as pool:
-        res = sorted(pool.map(_one, [(a.case, s, a.mode, over) for s in seeds]))
+    tasks = [(a.case, s, a.mode, over) for s in seeds]
+    if a.jobs <= 1:
+        res = sorted(map(_one, tasks))
+    else:
+        with ProcessPoolExecutor(max_workers=a.jobs) as pool:
+            res = sorted(pool.map(_one, tasks))
     errs, nees = [], []
     for seed, e, n in res:
         print(f"seed {seed}: {_line(np.array(e), np.array(n))}")

@@ -34,10 +34,14 @@ Winds. A keyframe's wind sample is its velocity rotated from ``t`` to the local-
 ``n`` at the sonde, ``v_n = C_tn^T v_t`` (u east, v north); its layer mean covariance is
 ``(1/k^2) sum_ij C_i Sigma_ij C_j^T`` over up to ``covariance_keys_per_layer`` velocity
 keys spread through the layer (``Sigma_ij`` blocks of their joint marginal, ``C_i`` the
-2x3 east/north rows of ``C_tn^T`` at key ``i``). In live mode the joint marginal comes
-from the smoother when the layer completes in a *provisional* layer builder fed at push
-time (so all of the layer's keys are still in the window when the layer is shorter than
-the lag), and is cached for the final layer builder fed as estimates leave the window.
+2x3 east/north rows of ``C_tn^T`` at key ``i``). In live mode the joint marginal is taken
+when the layer completes in a *provisional* layer builder fed at push time (so all of the
+layer's keys are still in the window when the layer is shorter than the lag), and is
+cached for the final layer builder fed as estimates leave the window. It comes from
+:class:`ConsistentMarginals` (the flight so far linearised at one point: the window at the
+estimate, the past at its final estimates), not from the smoother's Bayes tree, whose
+linearisation point and marginalisation prior make the weakly observed directions look
+observed (``FactorGraphConfig.live_covariance``).
 
 Known limitations
 -----------------
@@ -94,6 +98,7 @@ __all__ = [
     "FactorGraphEstimator",
     "WindSample",
     "QrMarginals",
+    "ConsistentMarginals",
     "solve_levenberg_marquardt",
 ]
 
@@ -356,6 +361,128 @@ class QrMarginals:
         return np.asarray(self._isam.jointMarginalCovariance(kv).fullMatrix())
 
 
+class ConsistentMarginals:
+    """Joint marginals of a fixed-lag smoother's flight so far, linearised consistently.
+
+    The smoother's own marginals (iSAM2's Bayes tree and its marginalisation prior) are
+    taken at its linearisation point: each variable at the estimate it had when it was last
+    relinearised (thresholds of 0.05 rad, 1 km, 100 m/s), the marginalised past at the
+    points it had when it left the window. Consecutive keyframes linearised at mutually
+    inconsistent points give the IMU factors' attitude Jacobians (which depend on
+    ``R_i^T (v_j - v_i - g dt)`` and ``R_i^T (p_j - p_i - v_i dt - g dt^2 / 2)``) spurious
+    components, and the weakly observed directions (the rotation about the magnetic field
+    vector and, through gravity, the horizontal velocity) gain information no measurement
+    carries (the observability inconsistency of fixed-lag smoothers; first-estimate
+    Jacobians, [Huang] 2010).
+
+    This class keeps its own linearisation, one point for every factor: a keyframe still
+    in the window at the current estimate, a keyframe that left it at its *final* estimate
+    (:meth:`finalise`; it never changes afterwards), the flight constants (hard iron, field
+    error) at their estimate when first folded. Factors whose keyframes are all final are
+    linearised there and folded, with the prior so far, into a Gaussian prior on the keys
+    the remaining factors still need (the newest final keyframe and the flight constants),
+    by partial QR elimination; the rest stay nonlinear (:meth:`add`). Memory stays bounded
+    by the window. :meth:`joint` linearises the window's factors at the estimate and
+    returns the QR joint marginal.
+
+    [Huang] G. Huang, A. Mourikis, S. Roumeliotis, "Observability-based rules for designing
+    consistent EKF SLAM estimators", IJRR 29(5), 2010.
+    """
+
+    def __init__(self, global_keys: list[int]) -> None:
+        self._globals = {int(k) for k in global_keys}
+        self._pending: list[tuple[gtsam.NonlinearFactor, tuple[int, ...]]] = []
+        self._prior: list[gtsam.GaussianFactor] = []
+        self._lin = gtsam.Values()  # final / first values of the keys the prior holds
+        self._final: set[int] = set()  # final keys still in _lin (bounded by the window)
+        self.dropped = 0  # factors that arrived after one of their keys was folded away
+
+    def add(self, graph: gtsam.NonlinearFactorGraph) -> None:
+        """New factors (nonlinear, kept until all their keyframe keys are final)."""
+        for i in range(graph.size()):
+            f = graph.at(i)
+            if f is not None:
+                self._pending.append((f, tuple(int(k) for k in f.keys())))
+
+    def finalise(self, keys: list[int], estimate: gtsam.Values) -> None:
+        """Keys (of keyframes leaving the window) whose estimate is now final: fold every
+        factor whose keys are all final or flight constants into the prior."""
+        for k in keys:
+            if estimate.exists(k):
+                if self._lin.exists(k):
+                    self._lin.erase(k)
+                _copy_value(self._lin, estimate, k)
+                self._final.add(k)
+        for k in self._globals:
+            if not self._lin.exists(k) and estimate.exists(k):
+                _copy_value(self._lin, estimate, k)
+        ready: list[gtsam.NonlinearFactor] = []
+        keep: list[tuple[gtsam.NonlinearFactor, tuple[int, ...]]] = []
+        for f, ks in self._pending:
+            if all(k in self._final or k in self._globals for k in ks):
+                if all(self._lin.exists(k) for k in ks):
+                    ready.append(f)
+                else:
+                    self.dropped += 1
+            elif all(k in self._final or k in self._globals or estimate.exists(k)
+                     for k in ks):
+                keep.append((f, ks))
+            else:  # a key already folded away (or unknown): it cannot be linearised
+                self.dropped += 1
+        if not ready:
+            return
+        lin = gtsam.GaussianFactorGraph()
+        for pf in self._prior:
+            lin.push_back(pf)
+        for f in ready:
+            lf = f.linearize(self._lin)
+            if lf is not None:
+                lin.push_back(lf)
+        needed = {k for _, ks in keep for k in ks} | self._globals
+        in_graph: set[int] = set()
+        for i in range(lin.size()):
+            g = lin.at(i)
+            if g is not None:
+                in_graph.update(int(k) for k in g.keys())
+        drop = [k for k in in_graph if k not in needed]
+        if drop:
+            order = gtsam.Ordering()
+            for k in drop:
+                order.push_back(k)
+            _, rest = lin.eliminatePartialMultifrontal(order, gtsam.EliminateQR)
+            lin = rest
+            for k in drop:
+                if self._lin.exists(k) and k not in self._globals:
+                    self._lin.erase(k)
+                self._final.discard(k)
+        self._prior = [lin.at(i) for i in range(lin.size()) if lin.at(i) is not None]
+        self._pending = keep
+
+    def joint(self, keys: list[int], estimate: gtsam.Values) -> FloatArray:
+        """Joint covariance of ``keys`` (blocks in that order): window factors linearised
+        at ``estimate``, the prior at its own (final) point; the other variables
+        eliminated by QR (``GaussianFactorGraph.marginal``), the keys' information
+        inverted (measured: equal to :class:`QrMarginals` to 5e-10 relative, 6 instead
+        of 16 ms per layer)."""
+        values = gtsam.Values(self._lin)
+        graph = gtsam.NonlinearFactorGraph()
+        for f, ks in self._pending:
+            for k in ks:
+                if not values.exists(k):
+                    _copy_value(values, estimate, k)
+            graph.add(f)
+        lin = graph.linearize(values)
+        for pf in self._prior:  # linear already, at self._lin (= values on its keys)
+            lin.push_back(pf)
+        kv = gtsam.KeyVector()
+        order = gtsam.Ordering()
+        for k in keys:
+            kv.append(int(k))
+            order.push_back(int(k))
+        A, _ = lin.marginal(kv, gtsam.EliminateQR).jacobian(order)
+        return np.asarray(np.linalg.inv(A.T @ A))
+
+
 def _C_tn(origin: Any, lat: float, lon: float) -> FloatArray:
     """``C_tn = C_et^T C_en(lat, lon)`` with plain floats (same as :func:`earth.C_tn`)."""
     sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
@@ -554,6 +681,9 @@ class _FixedLag:
         self.last_error = ""
         self._phase_s: float | None = None
         self._n_updates = 0
+        self.cov = (ConsistentMarginals(self.b.global_keys())
+                    if self.cfg.live_covariance == "consistent" else None)
+        self._cov_s = 0.0
 
     def _isam_params(self) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
@@ -595,6 +725,8 @@ class _FixedLag:
                 self.smoother.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), {})
         self._n_updates += 1
         g = inc.graph()
+        if self.cov is not None:
+            self.cov.add(g)
         ts = {int(k): float(v) for k, v in inc.timestamps.items()}
         try:
             self.smoother.update(g, inc.values, {k: self._block(v) for k, v in ts.items()})
@@ -656,11 +788,13 @@ class _FixedLag:
         out: list[LayerWind] = []
         est = self.estimate
         assert est is not None
+        final: list[int] = []
         while self.window and (everything or self._block(self.window[0].kf.t_s) < limit):
             e = self.window.popleft()
             kf = e.kf
             if not est.exists(kf.x):
                 continue
+            final += [kf.x, kf.v, kf.b]
             for r in e.records:
                 if r.kind in ("baro", "mag"):
                     try:
@@ -671,6 +805,16 @@ class _FixedLag:
             if launch is not None and kf.t_ns >= launch:
                 out += self.est._emit(kf, est.atPose3(kf.x), est.atVector(kf.v),
                                       self.est._final, record=True)
+        if final and self.cov is not None:
+            t0 = time.perf_counter()
+            try:
+                self.cov.finalise(final, est)
+            except (RuntimeError, IndexError, ValueError) as exc:
+                # cannot fold: the smoother's own marginals from here on (counted)
+                self.cov = None
+                self.est.diagnostics["covariance_error"] = (
+                    f"{type(exc).__name__}: {str(exc)[:200]}")
+            self._cov_s += time.perf_counter() - t0
         return out
 
     def finish(self) -> None:
@@ -701,7 +845,11 @@ class _FixedLag:
         for kf in sel:
             kv.append(kf.v)
         try:
-            if self.kind == "incremental":
+            if self.cov is not None:
+                t0 = time.perf_counter()
+                joint = self.cov.joint([kf.v for kf in sel], est)
+                self._cov_s += time.perf_counter() - t0
+            elif self.kind == "incremental":
                 joint = np.asarray(self.smoother.getISAM2().jointMarginalCovariance(kv)
                                    .fullMatrix())
             else:
@@ -790,6 +938,9 @@ class _FixedLag:
         t = self._times[:min(self._n_times, self._times.size)] * 1e3
         d: dict[str, float | int | str | None] = {"smoother": self.kind,
                                                    "smoother_fallbacks": self.fallbacks}
+        if self.cov is not None:
+            d["covariance_s_total"] = self._cov_s
+            d["covariance_factors_dropped"] = self.cov.dropped
         if len(t):
             d["update_ms_median"] = float(np.median(t))
             d["update_ms_p99"] = float(np.percentile(t, 99))

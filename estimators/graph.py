@@ -352,6 +352,21 @@ class FactorGraphConfig:
     layer, launch : LayerConfig, LaunchConfig
     covariance_keys_per_layer : int
         Velocity keys spread through a layer for its mean covariance.
+    live_covariance : {"consistent", "isam2"}
+        Fixed-lag: where the layer covariance comes from. ``"consistent"``: the QR joint
+        marginal of the flight so far linearised at one point, the current estimate in the
+        window and each earlier keyframe's final estimate (the past folded into a prior
+        as it leaves the window, :class:`~inswind.estimators.fgo.ConsistentMarginals`).
+        ``"isam2"``: the smoother's own joint marginal, at its linearisation point and with
+        its marginalisation prior. Measured (``short``, seeds 1-6, layers below 150 m/s):
+        median NEES 18.5, coverage 18 % with ``"isam2"``, 7.1 and 42 % with
+        ``"consistent"`` (same estimates; the batch: 5.2, 53 %). The smoother's
+        linearisation point is far from its estimate (IMU-factor chi-square 1e8-1e11
+        there against 1e1 at the window's optimum) and its marginalisation prior keeps
+        the information of those points, so the weakly observed direction (tilt about
+        the field vector, east velocity) looks observed: on seed 4 without
+        marginalisation (``lag_s`` 1200 s) layer 7's east sigma is 17 m/s from iSAM2
+        against 53 m/s from QR on the same factors at the estimate.
     relinearize_threshold : float
         ISAM2 relinearisation threshold (fixed-lag) of the rotation (rad), the biases
         (m/s^2, rad/s) and the magnetic globals.
@@ -451,6 +466,7 @@ class FactorGraphConfig:
     layer: LayerConfig = field(default_factory=LayerConfig)
     launch: LaunchConfig = field(default_factory=LaunchConfig)
     covariance_keys_per_layer: int = 5
+    live_covariance: Literal["consistent", "isam2"] = "consistent"
     relinearize_threshold: float = 0.05
     relinearize_skip: int = 10
     relinearize_position_m: float = 1000.0
@@ -495,6 +511,9 @@ class FactorGraphConfig:
         if unknown:
             raise ValueError(f"unknown measurements {unknown}; known: "
                              f"{sorted(MEASUREMENT_FACTORIES)}")
+        if self.live_covariance not in ("consistent", "isam2"):
+            raise ValueError(f"live_covariance must be 'consistent' or 'isam2', got "
+                             f"{self.live_covariance!r}")
         if self.covariance_keys_per_layer < 1:
             raise ValueError("covariance_keys_per_layer must be >= 1")
         if self.baro_factor not in ("linearised", "exact"):

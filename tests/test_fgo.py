@@ -538,3 +538,58 @@ def test_batch_chunks_with_frozen_constants_match_held_priors(synthetic, monkeyp
     assert len(frozen.layers) == len(held.layers) > 0
     for a, b in zip(frozen.layers, held.layers, strict=True):
         assert abs(a.u_mps - b.u_mps) < 1e-6 and abs(a.v_mps - b.v_mps) < 1e-6
+
+
+def test_consistent_marginals_match_the_whole_graph() -> None:
+    """``ConsistentMarginals`` folds the final part of a chain into a prior as it goes; the
+    joint marginal of the window's keys must equal the QR joint marginal of the whole graph
+    linearised at the same values (one linearisation point for every factor)."""
+    import gtsam
+
+    from inswind.estimators.fgo import ConsistentMarginals, QrMarginals
+
+    X, V, H = graph_mod.X, graph_mod.V, graph_mod.HARD_IRON_KEY
+    rng = np.random.default_rng(3)
+    n = 12
+    values = gtsam.Values()
+    factors = []  # (factor, keyframe index it completes)
+    values.insert(H, rng.normal(size=3))
+    factors.append((gtsam.PriorFactorVector(H, np.zeros(3),
+                                            gtsam.noiseModel.Isotropic.Sigma(3, 2.0)), 0))
+    for i in range(n):
+        pose = gtsam.Pose3(gtsam.Rot3.Expmap(rng.normal(scale=0.3, size=3)),
+                           rng.normal(scale=5.0, size=3))
+        values.insert(X(i), pose)
+        values.insert(V(i), rng.normal(size=3))
+        # a velocity that depends on the attitude (nonlinear) and a flight constant
+        factors.append((gtsam.BetweenFactorVector(V(i), H, rng.normal(size=3),
+                                                  gtsam.noiseModel.Isotropic.Sigma(3, 0.5)), i))
+        if i == 0:
+            factors.append((gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), gtsam.noiseModel.
+                                                   Isotropic.Sigma(6, 0.1)), 0))
+            factors.append((gtsam.PriorFactorVector(V(0), np.zeros(3), gtsam.noiseModel.
+                                                    Isotropic.Sigma(3, 1.0)), 0))
+            continue
+        step = gtsam.Pose3(gtsam.Rot3.Expmap(rng.normal(scale=0.1, size=3)),
+                           rng.normal(scale=1.0, size=3))
+        factors.append((gtsam.BetweenFactorPose3(X(i - 1), X(i), step, gtsam.noiseModel.
+                                                 Isotropic.Sigma(6, 0.2)), i))
+        factors.append((gtsam.BetweenFactorVector(V(i - 1), V(i), np.zeros(3), gtsam.noiseModel.
+                                                  Isotropic.Sigma(3, 0.3)), i))
+    full = gtsam.NonlinearFactorGraph()
+    for f, _ in factors:
+        full.add(f)
+    cm = ConsistentMarginals([H])
+    for i in range(n):  # keyframe by keyframe, as the smoother receives them
+        g = gtsam.NonlinearFactorGraph()
+        for f, k in factors:
+            if k == i:
+                g.add(f)
+        cm.add(g)
+        if i >= 4:  # keyframe i - 4 leaves the window with its final value
+            cm.finalise([X(i - 4), V(i - 4)], values)
+    keys = [V(n - 3), V(n - 1), X(n - 2)]
+    np.testing.assert_allclose(cm.joint(keys, values), QrMarginals(full, values).joint(keys),
+                               rtol=1e-8, atol=1e-12)
+    assert cm.dropped == 0
+    assert len(cm._pending) < 5 * len(factors) // n  # the folded past left the list
