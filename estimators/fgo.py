@@ -859,6 +859,14 @@ class _Batch:
         del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
         t_solve = time.perf_counter()
         self.result = est
+        # the marginals at the solution need every factor linearised there: measurement
+        # factors made at an earlier position (the linearised pressure-height row is the
+        # ellipsoid normal at that position, up to 0.3 mrad off the vertical at the
+        # solution, a horizontal information no sensor carries) are re-made at it.
+        # Measured (benchmarks/fgo_seeds.py short, seeds 1-6, batch, layers below
+        # 150 m/s): median NEES 5.24 -> 4.95, coverage 53 -> 56 %, the winds unchanged
+        # (re-evaluating gravity too changed nothing more)
+        self._refresh(est, gravity=False)
         try:
             self.marginals = QrMarginals(self._split_graph(), est)
         except RuntimeError as exc:
@@ -1170,9 +1178,10 @@ class _Batch:
             done = end
         return est, counts
 
-    def _refresh(self, est: gtsam.Values) -> dict[int, FloatArray]:
-        """Gravity and model field re-evaluated at the solution (adaptive scales kept)."""
-        for k, (_, params) in self.imu.items():
+    def _refresh(self, est: gtsam.Values, gravity: bool = True) -> dict[int, FloatArray]:
+        """Gravity (unless ``gravity=False``) and the measurement factors (model field,
+        pressure-height row) re-evaluated at the solution (adaptive scales kept)."""
+        for k, (_, params) in self.imu.items() if gravity else ():
             prev, kf = self.kfs[k - 1], self.kfs[k]
             p0 = np.asarray(est.atPose3(prev.x).translation())
             v0 = est.atVector(prev.v)
