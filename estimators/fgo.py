@@ -981,6 +981,101 @@ class _Batch:
                                               gtsam.noiseModel.Isotropic.Sigma(len(x), 1e-12)))
         return g, vals
 
+    def _free_subgraph(self, a: int, b: int, est: gtsam.Values, by_hi: dict[int, list[int]],
+                       rec_of: dict[int, MeasurementRecord],
+                       prior: gtsam.NonlinearFactor | None
+                       ) -> tuple[gtsam.NonlinearFactorGraph | SplitGraph, gtsam.Values,
+                                  list[int]]:
+        """Factors within keyframes a..b with the flight constants as variables.
+
+        The chunk's magnetometer factors form one :class:`MagnetometerBlock` (no Python
+        factor call) when they can; the first chunk takes the constants' priors, a later
+        one the previous chunk's last keyframe held by tight priors and ``prior`` (what
+        the earlier chunks knew of the constants, :meth:`_constants_prior`). Returns the
+        system, its values and, per factor of the system's nonlinear part (the block's
+        factors are identified by their pose keys), the first keyframe it involves
+        (``-1``: a prior)."""
+        g = gtsam.NonlinearFactorGraph()
+        lo: list[int] = []
+        params, mag_idx = [], []
+        for k in range(a, b + 1):
+            for i in by_hi.get(k, ()):
+                if self.span[i][0] < a:
+                    continue
+                r = rec_of.get(i)
+                if r is not None and r.mag_params is not None and r.p_t is not None:
+                    params.append(r.mag_params(r.scale, r.p_t))
+                    mag_idx.append(i)
+                    continue
+                g.add(self.graph.at(i))
+                lo.append(self.span[i][0])
+        if a == 0:
+            for i in by_hi.get(-1, ()):
+                g.add(self.graph.at(i))
+                lo.append(-1)
+        else:
+            kf = self.kfs[a]
+            g.add(gtsam.PriorFactorPose3(kf.x, est.atPose3(kf.x), gtsam.noiseModel.Diagonal.
+                                         Sigmas(np.array([1e-7] * 3 + [1e-5] * 3))))
+            g.add(gtsam.PriorFactorVector(kf.v, est.atVector(kf.v),
+                                          gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+            g.add(gtsam.PriorFactorConstantBias(kf.b, est.atConstantBias(kf.b),
+                                                gtsam.noiseModel.Isotropic.Sigma(6, 1e-9)))
+            lo += [-1, -1, -1]
+            if prior is not None:
+                g.add(prior)
+                lo.append(-1)
+        keys = [key for kf in self.kfs[a:b + 1] for key in (kf.x, kf.v, kf.b)]
+        vals = est.extract(keys + self.b.global_keys())
+        system: gtsam.NonlinearFactorGraph | SplitGraph = g
+        if params:
+            try:
+                system = SplitGraph(g, MagnetometerBlock(params))
+            except ValueError:  # mixed keys or kernels: the factors themselves
+                for i in mag_idx:
+                    g.add(self.graph.at(i))
+                    lo.append(self.span[i][0])
+        return system, vals, lo
+
+    def _constants_prior(self, system: gtsam.NonlinearFactorGraph | SplitGraph,
+                         sol: gtsam.Values, lo: list[int], a_next: int
+                         ) -> gtsam.NonlinearFactor:
+        """What a chunk's solution knows of the flight constants, for the next chunk.
+
+        The joint marginal of the constants (QR, :class:`QrMarginals`) from the chunk's
+        factors that the next chunk does not take again (those involving a keyframe
+        before ``a_next``, the next chunk's first; the others would be counted twice),
+        the chunk's priors included, at the solution; returned as a Gaussian factor on
+        the constants linearised there (``LinearContainerFactor``)."""
+        glob = self.b.global_keys()
+        rest = system.rest if isinstance(system, SplitGraph) else system
+        g = gtsam.NonlinearFactorGraph()
+        keys: set[int] = set(glob)
+        for i in range(rest.size()):
+            if lo[i] < a_next:
+                f = rest.at(i)
+                g.add(f)
+                keys.update(int(k) for k in f.keys())
+        part: gtsam.NonlinearFactorGraph | SplitGraph = g
+        if isinstance(system, SplitGraph):
+            blk = system.block
+            idx = [j for j, k in enumerate(blk.pose_keys) if gtsam.Symbol(k).index() < a_next]
+            if idx:
+                sub = blk.subset(idx)
+                keys.update(sub.pose_keys)
+                part = SplitGraph(g, sub)
+        P = QrMarginals(part, sol.extract(sorted(keys))).joint(glob)
+        R = np.linalg.cholesky(np.linalg.inv(P)).T  # R^T R = P^-1
+        args: list[Any] = []
+        c = 0
+        for k in glob:
+            d = len(sol.atVector(k))
+            args += [k, np.ascontiguousarray(R[:, c:c + d])]
+            c += d
+        jf = gtsam.JacobianFactor(*args, np.zeros(R.shape[0]),
+                                  gtsam.noiseModel.Unit.Create(R.shape[0]))
+        return gtsam.LinearContainerFactor(jf, sol.extract(glob))
+
     def _repredict(self, est: gtsam.Values, a: int, b: int) -> None:
         """Initial values of keyframes a..b from keyframe a-1: IMU attitude, held horizontal
         velocity, pressure height vertical; gravity re-evaluated on the way."""
@@ -1139,9 +1234,13 @@ class _Batch:
         Chunks of ``batch_chunk_keyframes`` are predicted from the previous chunk's
         solution (:meth:`_repredict`), their measurement factors re-made with the model
         field at that prediction and the adaptive scales so far, solved with the previous
-        chunk's last keyframe (and the flight constants) held by tight priors, and their
-        residuals fed to the adaptive scales. Returns the estimate and its counters
-        (chunks, stalled chunks, LM iterations, QR fallbacks).
+        chunk's last keyframe held by tight priors, and their residuals fed to the
+        adaptive scales. The flight constants (hard iron, field error) are estimated in
+        every chunk up to ``batch_chunk_free_constants_s`` after launch, under a Gaussian
+        prior carrying what the earlier chunks knew of them (:meth:`_free_subgraph`,
+        :meth:`_constants_prior`), and held at their estimate after that
+        (:meth:`_subgraph`). Returns the estimate and its counters (chunks, stalled
+        chunks, LM iterations, QR fallbacks).
         """
         est = gtsam.Values(self.values)
         n = len(self.kfs)
@@ -1156,13 +1255,22 @@ class _Batch:
         counts = {"chunks": 0, "stalled_chunks": 0, "lm_iterations": 0, "qr_fallbacks": 0}
         overlap = max(0, self.cfg.batch_chunk_overlap)
         done = -1
+        glob = self.b.global_keys()
+        launch = self.b.launch_t_ns
+        prior: gtsam.NonlinearFactor | None = None  # on the flight constants
         while done < n - 1:
             end = min(n - 1, done + chunk)
             a = max(0, done - overlap)
             if done >= 0:
                 self._repredict(est, done + 1, end)
             self._remake(est, done + 1, end, by_kf)
-            g, vals = self._subgraph(a, end, est, by_hi, rec_of)
+            free = bool(glob) and (a == 0 or launch is None or (
+                self.kfs[a].t_ns - launch) / _NS <= self.cfg.batch_chunk_free_constants_s)
+            g: gtsam.NonlinearFactorGraph | SplitGraph
+            if free:
+                g, vals, lo = self._free_subgraph(a, end, est, by_hi, rec_of, prior)
+            else:
+                g, vals = self._subgraph(a, end, est, by_hi, rec_of)
             sol, info = solve_levenberg_marquardt(
                 g, vals, self.cfg.batch_chunk_iterations, rel_tol=1e-4, scaling=scaling,
                 ordering=keyframe_dissection_ordering([int(k) for k in vals.keys()]))
@@ -1171,6 +1279,12 @@ class _Batch:
             counts["stalled_chunks"] += int(not info["converged"])
             counts["chunks"] += 1
             est.update(sol)
+            if free and end < n - 1:
+                try:
+                    prior = self._constants_prior(g, sol, lo, end - overlap)
+                except (RuntimeError, ValueError):  # (LinAlgError is a ValueError)
+                    counts["constants_prior_failures"] = counts.get(
+                        "constants_prior_failures", 0) + 1
             new = [j for k in range(done + 1, end + 1) for j in by_kf.get(k, ())
                    if self.records[j][1].kind in ("baro", "mag")]
             for j, w in zip(new, self.whitened_residuals(est, new), strict=True):

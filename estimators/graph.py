@@ -422,6 +422,17 @@ class FactorGraphConfig:
     batch_chunk_overlap : int
         Keyframes of the previous chunk re-solved with each chunk (its anchor lies this far
         back), so a chunk's first states are smoothed by the next chunk's data.
+    batch_chunk_free_constants_s : float
+        Seconds after launch during which the initialisation chunks estimate the flight
+        constants (hard iron, field error, magnetometer axis error) under a Gaussian prior
+        carrying the earlier chunks' information on them; later chunks hold them at their
+        estimate. Holding them from the first chunk on (the pre-launch minutes and the
+        first minute of flight) left the whole-flight solve in a worse basin. Measured,
+        batch, ``benchmarks/fgo_cases.py`` (mean layer error, air): ``tac`` 30.7 ->
+        14.2 m/s (final objective 252 -> 225; 14.1 m/s with 1e9 s, every chunk), ``paper``
+        60.6 -> 50.9 m/s (55.4 with 1e9 s), ``nav`` 0.78 -> 0.80 m/s; the initialisation
+        costs ~0.5 s more on the paper hour (1.6 s more with 1e9 s: the constants join
+        every chunk's cliques).
     """
 
     calibration: Calibration
@@ -480,6 +491,7 @@ class FactorGraphConfig:
     batch_scaling: Literal["follow", "marquardt", "identity"] = "follow"
     batch_chunk_scaling: Literal["best", "marquardt", "identity"] = "best"
     batch_chunk_overlap: int = 30
+    batch_chunk_free_constants_s: float = 600.0
 
     def __post_init__(self) -> None:
         if self.calibration not in ("none", "ground_calibrated"):

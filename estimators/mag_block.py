@@ -91,6 +91,15 @@ class MagnetometerBlock:
     def __len__(self) -> int:
         return len(self.pose_keys)
 
+    def subset(self, idx: Sequence[int]) -> MagnetometerBlock:
+        """The block of factors ``idx`` (same keys and kernel)."""
+        out = MagnetometerBlock.__new__(MagnetometerBlock)
+        i = np.asarray(list(idx), dtype=int)
+        out.pose_keys = [self.pose_keys[j] for j in i]
+        out.hi, out.fe, out.robust, out._unit = self.hi, self.fe, self.robust, self._unit
+        out.m_b, out.b_t, out.sigma, out.M = self.m_b[i], self.b_t[i], self.sigma[i], self.M[i]
+        return out
+
     def _residuals(self, values: gtsam.Values) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Rotations ``C_tb`` (n, 3, 3), predicted body field ``m`` (n, 3), errors (n, 3)."""
         R = np.array([values.atPose3(k).rotation().matrix() for k in self.pose_keys])

@@ -465,6 +465,9 @@ def test_magnetometer_block_equals_gtsam_linearisation(robust, constants) -> Non
     assert split.error(v) == pytest.approx(g.error(v), rel=1e-12)
     e_gtsam = np.array([np.asarray(g.at(i).unwhitenedError(v)) for i in range(g.size())])
     np.testing.assert_allclose(split.block.residuals(v), e_gtsam, rtol=1e-12, atol=1e-20)
+    pick = [3, 0, 17, 39]
+    np.testing.assert_allclose(split.block.subset(pick).residuals(v), e_gtsam[pick],
+                               rtol=1e-12, atol=1e-20)
     assert g.error(v) > 100.0  # far from the minimum: a real comparison
     A1, b1 = g.linearize(v).jacobian()
     A2, b2 = split.linearize(v).jacobian()

@@ -517,8 +517,10 @@ def test_batch_chunks_with_frozen_constants_match_held_priors(synthetic, monkeyp
     frames, _, _ = synthetic
 
     def run() -> FlightProfile:
+        # constants held from 60 s after launch on (the synthetic ascent is 480 s)
         est = FactorGraphEstimator(FactorGraphConfig(
-            calibration="none", sensor_suite="navigation", mode="batch"))
+            calibration="none", sensor_suite="navigation", mode="batch",
+            batch_chunk_free_constants_s=60.0))
         for f in frames:
             est.push(f)
         return est.finish()
@@ -696,3 +698,36 @@ def test_consistent_marginals_match_the_whole_graph() -> None:
                                rtol=1e-8, atol=1e-12)
     assert cm.dropped == 0
     assert len(cm._pending) < 5 * len(factors) // n  # the folded past left the list
+
+
+def test_constants_prior_carries_only_what_the_next_chunk_does_not_retake() -> None:
+    """``_Batch._constants_prior`` on a linear toy: a constant ``h`` (prior sigma_h) seen
+    through keyframes ``v_i`` (prior sigma_v each, and ``v_i - h`` measured with sigma_b).
+    Of the factors, only those of keyframes before ``a_next`` count: the carried
+    information is ``1/sigma_h^2 + sum_{i < a_next} 1/(sigma_v^2 + sigma_b^2)``."""
+    import types
+
+    import gtsam
+
+    from inswind.estimators.fgo import _Batch
+
+    h = int(gtsam.symbol("h", 0))
+    s_h, s_v, s_b, n, a_next = 3.0, 0.5, 1.2, 6, 3
+    g = gtsam.NonlinearFactorGraph()
+    sol = gtsam.Values()
+    sol.insert(h, np.array([0.2, -0.1, 0.3]))
+    lo = []
+    g.add(gtsam.PriorFactorVector(h, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, s_h)))
+    lo.append(-1)
+    for i in range(n):
+        v = int(gtsam.symbol("v", i))
+        sol.insert(v, np.full(3, 0.1 * i))
+        g.add(gtsam.PriorFactorVector(v, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, s_v)))
+        g.add(gtsam.BetweenFactorVector(h, v, np.ones(3), gtsam.noiseModel.Isotropic.Sigma(3, s_b)))
+        lo += [i, i]
+    fake = types.SimpleNamespace(b=types.SimpleNamespace(global_keys=lambda: [h]))
+    prior = _Batch._constants_prior(fake, g, sol, lo, a_next)  # type: ignore[arg-type]
+    A, _ = prior.linearize(sol).jacobian()
+    info = A.T @ A
+    expected = 1.0 / s_h**2 + a_next / (s_v**2 + s_b**2)
+    np.testing.assert_allclose(info, expected * np.eye(3), rtol=1e-9, atol=1e-12)
