@@ -859,14 +859,19 @@ class _Batch:
         del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
         t_solve = time.perf_counter()
         self.result = est
-        # the marginals at the solution need every factor linearised there: measurement
-        # factors made at an earlier position (the linearised pressure-height row is the
-        # ellipsoid normal at that position, up to 0.3 mrad off the vertical at the
+        # the marginals at the solution need every factor linearised there: the
+        # linearised pressure-height factors made at an earlier position (their row is
+        # the ellipsoid normal at that position, up to 0.3 mrad off the vertical at the
         # solution, a horizontal information no sensor carries) are re-made at it.
         # Measured (benchmarks/fgo_seeds.py short, seeds 1-6, batch, layers below
-        # 150 m/s): median NEES 5.24 -> 4.95, coverage 53 -> 56 %, the winds unchanged
-        # (re-evaluating gravity too changed nothing more)
-        self._refresh(est, gravity=False)
+        # 150 m/s): median NEES 5.24 -> 4.95, coverage 53 -> 56 %, the winds unchanged;
+        # re-making the magnetometer factors (model field) and gravity too changed
+        # nothing more (positions moved < batch_refresh_min_shift_m since they were made)
+        for i, r in self.records:
+            if r.kind == "baro" and r.make is not None:
+                r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
+                r.factor = r.make(r.scale, r.p_t)
+                self.graph.replace(i, r.factor)
         try:
             self.marginals = QrMarginals(self._split_graph(), est)
         except RuntimeError as exc:
@@ -1292,10 +1297,10 @@ class _Batch:
             done = end
         return est, counts
 
-    def _refresh(self, est: gtsam.Values, gravity: bool = True) -> dict[int, FloatArray]:
-        """Gravity (unless ``gravity=False``) and the measurement factors (model field,
-        pressure-height row) re-evaluated at the solution (adaptive scales kept)."""
-        for k, (_, params) in self.imu.items() if gravity else ():
+    def _refresh(self, est: gtsam.Values) -> dict[int, FloatArray]:
+        """Gravity and the measurement factors (model field, pressure-height row)
+        re-evaluated at the solution (adaptive scales kept)."""
+        for k, (_, params) in self.imu.items():
             prev, kf = self.kfs[k - 1], self.kfs[k]
             p0 = np.asarray(est.atPose3(prev.x).translation())
             v0 = est.atVector(prev.v)
