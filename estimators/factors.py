@@ -515,7 +515,8 @@ def make_linearised_pressure_height_factor(
     base = gtsam.noiseModel.Gaussian.SqrtInformation(R, False)
     noise: gtsam.noiseModel.Base = base
     if robust is not None:
-        noise = gtsam.noiseModel.Robust.Create(make_noise(1.0, robust).robust(), base)
+        noise = gtsam.noiseModel.Robust.Create(make_noise(1.0, robust).robust(),  # type: ignore[attr-defined]  # Robust
+                                               base)
     return gtsam.GPSFactor(pose_key, gtsam.Point3(*q_t), noise), u_t.reshape(1, 3)
 
 
@@ -524,7 +525,7 @@ def linearised_pressure_height_row(factor: gtsam.NoiseModelFactor) -> FloatArray
     factor, read back from its square-root information (first row ``u*^T / sigma``)."""
     nm = factor.noiseModel()
     base = nm.noise() if isinstance(nm, gtsam.noiseModel.Robust) else nm
-    r0 = np.asarray(base.R())[0]
+    r0 = np.asarray(base.R())[0]  # type: ignore[attr-defined]  # a Gaussian model
     return (r0 / float(np.linalg.norm(r0))).reshape(1, 3)
 
 
@@ -584,7 +585,8 @@ def make_tracking_factor(
     base = gtsam.noiseModel.Gaussian.SqrtInformation(R_ut, False)
     noise: gtsam.noiseModel.Base = base
     if robust is not None:
-        noise = gtsam.noiseModel.Robust.Create(make_noise(1.0, robust).robust(), base)
+        noise = gtsam.noiseModel.Robust.Create(make_noise(1.0, robust).robust(),  # type: ignore[attr-defined]  # Robust
+                                               base)
     return gtsam.GPSFactor(pose_key, gtsam.Point3(*q), noise), U, sigmas
 
 

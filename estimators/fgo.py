@@ -969,22 +969,24 @@ class _Batch:
         if needs_globals:
             keys.extend(self.b.global_keys())
         vals = est.extract(keys)
-        if a > 0:
-            # hold the previous chunk's last keyframe (and the flight constants) fixed:
-            # the priors are far tighter than one IMU interval (~1 mm, 0.1 mrad), so the
-            # already-solved factor into keyframe a stays consistent
-            kf = self.kfs[a]
-            g.add(gtsam.PriorFactorPose3(kf.x, est.atPose3(kf.x), gtsam.noiseModel.Diagonal.
-                                         Sigmas(np.array([1e-7] * 3 + [1e-5] * 3))))
-            g.add(gtsam.PriorFactorVector(kf.v, est.atVector(kf.v),
-                                          gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
-            g.add(gtsam.PriorFactorConstantBias(kf.b, est.atConstantBias(kf.b),
-                                                gtsam.noiseModel.Isotropic.Sigma(6, 1e-9)))
+        if a > 0:  # the previous chunk's last keyframe and the flight constants held
+            self._hold(g, self.kfs[a], est)
             for key in self.b.global_keys() if needs_globals else ():
                 x = est.atVector(key)
                 g.add(gtsam.PriorFactorVector(key, x,
                                               gtsam.noiseModel.Isotropic.Sigma(len(x), 1e-12)))
         return g, vals
+
+    @staticmethod
+    def _hold(g: gtsam.NonlinearFactorGraph, kf: Keyframe, est: gtsam.Values) -> None:
+        """Hold keyframe ``kf`` at ``est`` by priors far tighter than one IMU interval
+        (~1 mm, 0.1 mrad): the already-solved factor into it stays consistent."""
+        g.add(gtsam.PriorFactorPose3(kf.x, est.atPose3(kf.x), gtsam.noiseModel.Diagonal.
+                                     Sigmas(np.array([1e-7] * 3 + [1e-5] * 3))))
+        g.add(gtsam.PriorFactorVector(kf.v, est.atVector(kf.v),
+                                      gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+        g.add(gtsam.PriorFactorConstantBias(kf.b, est.atConstantBias(kf.b),
+                                            gtsam.noiseModel.Isotropic.Sigma(6, 1e-9)))
 
     def _free_subgraph(self, a: int, b: int, est: gtsam.Values, by_hi: dict[int, list[int]],
                        rec_of: dict[int, MeasurementRecord],
@@ -1019,13 +1021,7 @@ class _Batch:
                 g.add(self.graph.at(i))
                 lo.append(-1)
         else:
-            kf = self.kfs[a]
-            g.add(gtsam.PriorFactorPose3(kf.x, est.atPose3(kf.x), gtsam.noiseModel.Diagonal.
-                                         Sigmas(np.array([1e-7] * 3 + [1e-5] * 3))))
-            g.add(gtsam.PriorFactorVector(kf.v, est.atVector(kf.v),
-                                          gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
-            g.add(gtsam.PriorFactorConstantBias(kf.b, est.atConstantBias(kf.b),
-                                                gtsam.noiseModel.Isotropic.Sigma(6, 1e-9)))
+            self._hold(g, self.kfs[a], est)
             lo += [-1, -1, -1]
             if prior is not None:
                 g.add(prior)
@@ -1077,7 +1073,7 @@ class _Batch:
             d = len(sol.atVector(k))
             args += [k, np.ascontiguousarray(R[:, c:c + d])]
             c += d
-        jf = gtsam.JacobianFactor(*args, np.zeros(R.shape[0]),
+        jf = gtsam.JacobianFactor(*args, np.zeros(R.shape[0]),  # type: ignore[call-overload]
                                   gtsam.noiseModel.Unit.Create(R.shape[0]))
         return gtsam.LinearContainerFactor(jf, sol.extract(glob))
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import gtsam
 import numpy as np
@@ -346,25 +346,10 @@ class LevenbergMarquardt:
                         "qr_fallbacks": float(self.qr_fallbacks - qr0)}
 
 
-def solve_levenberg_marquardt(
-    graph: NonlinearSystem,
-    values: gtsam.Values,
-    max_iterations: int = 30,
-    rel_tol: float = 1e-4,
-    abs_tol: float = 1e-3,
-    ordering: gtsam.Ordering | None = None,
-    lambda_initial: float = 1e-4,
-    lambda_min: float = 1e-7,
-    diagonal_floor: float = 1e-6,
-    velocity_tol_mps: float | None = None,
-    scaling: Literal["marquardt", "identity"] = "identity",
-    log: list[tuple[int, float, float, float]] | None = None,
-    linear_solver: Literal["cholesky", "qr"] = "cholesky",
-) -> tuple[gtsam.Values, dict[str, float]]:
-    """One :meth:`LevenbergMarquardt.run` of a new solver (see the class for the
-    algorithm, its options and what it returns)."""
-    lm = LevenbergMarquardt(graph, rel_tol=rel_tol, abs_tol=abs_tol, ordering=ordering,
-                            lambda_initial=lambda_initial, lambda_min=lambda_min,
-                            diagonal_floor=diagonal_floor, velocity_tol_mps=velocity_tol_mps,
-                            scaling=scaling, log=log, linear_solver=linear_solver)
-    return lm.run(values, max_iterations)
+def solve_levenberg_marquardt(graph: NonlinearSystem, values: gtsam.Values,
+                              max_iterations: int = 30, **options: Any
+                              ) -> tuple[gtsam.Values, dict[str, float]]:
+    """One :meth:`LevenbergMarquardt.run` of a new solver; ``options`` are the solver's
+    keyword arguments (see the class for the algorithm, its options and what it
+    returns)."""
+    return LevenbergMarquardt(graph, **options).run(values, max_iterations)
