@@ -820,10 +820,10 @@ class _Batch:
             scaling = "marquardt" if chosen == "marquardt" else "identity"
         self.stats["batch_scaling"] = scaling
 
-        def solver() -> LevenbergMarquardt:
+        def solver(lam: float = 1e-4) -> LevenbergMarquardt:
             return LevenbergMarquardt(self._split_graph(), ordering=ordering,
                                       velocity_tol_mps=self.cfg.batch_velocity_tol_mps,
-                                      scaling=scaling)
+                                      scaling=scaling, lambda_initial=lam)
 
         def solve(lm: LevenbergMarquardt, est_: gtsam.Values, n: int) -> gtsam.Values:
             nonlocal iters, trials
@@ -852,10 +852,10 @@ class _Batch:
         lm = solver()
         est = solve(lm, est, 3)       # positions near the solution,
         if maybe_refresh(est):        # gravity and field re-evaluated there,
-            lm = solver()
+            lm = solver(lm.lam)
         est = solve(lm, est, self.cfg.batch_max_iterations)
         if maybe_refresh(est):        # and once more if the solve still moved them
-            est = solve(solver(), est, 5)
+            est = solve(solver(lm.lam), est, 5)
         del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
         t_solve = time.perf_counter()
         self.result = est
