@@ -432,7 +432,10 @@ class FactorGraphConfig:
         14.2 m/s (final objective 252 -> 225; 14.1 m/s with 1e9 s, every chunk), ``paper``
         60.6 -> 50.9 m/s (55.4 with 1e9 s), ``nav`` 0.78 -> 0.80 m/s; the initialisation
         costs ~0.5 s more on the paper hour (1.6 s more with 1e9 s: the constants join
-        every chunk's cliques).
+        every chunk's cliques). Worse on one case: ``benchmarks/fgo_seeds.py short``
+        seeds 1-6, layers below 150 m/s, median NEES 4.95 -> 19.2, coverage 56 -> 35 %
+        (all layers: mean error 114 -> 88 m/s). Set it below 0 to hold the constants
+        from the second chunk on, as before.
     """
 
     calibration: Calibration
