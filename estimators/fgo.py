@@ -92,7 +92,7 @@ from inswind.estimators.levenberg_marquardt import (
     solve_levenberg_marquardt,
 )
 from inswind.estimators.mag_block import MagnetometerBlock, SplitGraph
-from inswind.estimators.marginals import ConsistentMarginals, QrMarginals, copy_value
+from inswind.estimators.marginals import ConsistentMarginals, QrMarginals
 from inswind.scenarios.telemetry import TelemetryFrame
 
 __all__ = [
@@ -533,9 +533,9 @@ class _FixedLag:
         values = gtsam.Values()
         for k in keys:
             if prev.exists(k):
-                copy_value(values, prev, k)
+                _copy_value(values, prev, k)
             elif inc.values.exists(k):
-                copy_value(values, inc.values, k)
+                _copy_value(values, inc.values, k)
         graph = gtsam.NonlinearFactorGraph()
         for _, bi in list(self.buffer) + [(0.0, inc)]:
             g = bi.graph()
@@ -589,6 +589,17 @@ class _FixedLag:
             d["update_ms_max"] = float(t.max())
             d["update_s_total"] = float(t.sum() / 1e3)
         return d
+
+
+def _copy_value(dst: gtsam.Values, src: gtsam.Values, key: int) -> None:
+    """Insert ``src``'s value of ``key`` into ``dst`` (pose, bias or vector by its symbol)."""
+    c = chr(gtsam.Symbol(key).chr())
+    if c == "x":
+        dst.insert(key, src.atPose3(key))
+    elif c == "b":
+        dst.insert(key, src.atConstantBias(key))
+    else:
+        dst.insert(key, src.atVector(key))
 
 
 # --- replay: whole-flight batch -----------------------------------------------------------------
@@ -708,7 +719,7 @@ class _Batch:
                 r.factor = r.make(r.scale, r.p_t)
                 self.graph.replace(i, r.factor)
         try:
-            self.marginals = QrMarginals(self._split_graph(), est)
+            self.marginals = QrMarginals(self._split_graph(), est, ordering)
         except RuntimeError as exc:
             self.marginals = None
             self.stats["marginals_error"] = f"{type(exc).__name__}: {str(exc)[:120]}"
@@ -751,12 +762,15 @@ class _Batch:
             block = MagnetometerBlock(params)
         except ValueError:  # mixed keys or kernels: leave the graph as it is
             return self.graph
-        skip = set(idx)
+        return SplitGraph(self._graph_without(set(idx)), block)
+
+    def _graph_without(self, skip: set[int]) -> gtsam.NonlinearFactorGraph:
+        """The graph's factors except those at the indexes ``skip`` (shared, not copied)."""
         rest = gtsam.NonlinearFactorGraph()
         for i in range(self.graph.size()):
             if i not in skip:
                 rest.add(self.graph.at(i))
-        return SplitGraph(rest, block)
+        return rest
 
     def _ordering(self) -> gtsam.Ordering:
         """Time-ordered elimination (x, v, b per keyframe), flight constants last."""
@@ -1012,12 +1026,7 @@ class _Batch:
         without the measurement factors, plus the measurement terms.
         """
         k = 1.345
-        skip = {i for i, _ in self.records}
-        rest = gtsam.NonlinearFactorGraph()
-        for i in range(self.graph.size()):
-            if i not in skip:
-                rest.add(self.graph.at(i))
-        total = float(rest.error(est))
+        total = float(self._graph_without({i for i, _ in self.records}).error(est))
         wr = self.whitened_residuals(est, list(range(len(self.records))))
         for (_, r), w in zip(self.records, wr, strict=True):
             x = float(np.linalg.norm(w))

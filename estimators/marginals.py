@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from inswind.estimators.levenberg_marquardt import keyframe_dissection_ordering
 from inswind.estimators.mag_block import SplitGraph
 
-__all__ = ["ConsistentMarginals", "QrMarginals", "copy_value"]
+__all__ = ["ConsistentMarginals", "QrMarginals"]
 
 FloatArray = NDArray[np.float64]
 
@@ -36,10 +36,13 @@ class QrMarginals:
     """
 
     def __init__(self, graph: gtsam.NonlinearFactorGraph | SplitGraph,
-                 values: gtsam.Values) -> None:
+                 values: gtsam.Values, ordering: gtsam.Ordering | None = None) -> None:
+        """``ordering``: the elimination order if already made for these keys (default:
+        :func:`keyframe_dissection_ordering` of ``values``)."""
         lin = graph.linearize(values)
-        order = keyframe_dissection_ordering([int(k) for k in values.keys()])
-        self._tree = lin.eliminateMultifrontal(order, gtsam.EliminateQR)
+        if ordering is None:
+            ordering = keyframe_dissection_ordering([int(k) for k in values.keys()])
+        self._tree = lin.eliminateMultifrontal(ordering, gtsam.EliminateQR)
 
     def joint(self, keys: list[int]) -> FloatArray:
         """Joint covariance (sum of key dims squared), blocks in ``keys`` order."""
@@ -99,15 +102,15 @@ class ConsistentMarginals:
     def finalise(self, keys: list[int], estimate: gtsam.Values) -> None:
         """Keys (of keyframes leaving the window) whose estimate is now final: fold every
         factor whose keys are all final or flight constants into the prior."""
-        for k in keys:
-            if estimate.exists(k):
-                if self._lin.exists(k):
-                    self._lin.erase(k)
-                copy_value(self._lin, estimate, k)
-                self._final.add(k)
-        for k in self._globals:
-            if not self._lin.exists(k) and estimate.exists(k):
-                copy_value(self._lin, estimate, k)
+        present = [int(k) for k in keys if estimate.exists(k)]
+        for k in present:
+            if self._lin.exists(k):
+                self._lin.erase(k)
+        new = present + [k for k in self._globals
+                         if not self._lin.exists(k) and estimate.exists(k)]
+        if new:  # one C++ copy, not key by key
+            self._lin.insert(estimate.extract(sorted(new)))
+        self._final.update(present)
         ready: list[gtsam.NonlinearFactor] = []
         keep: list[tuple[gtsam.NonlinearFactor, tuple[int, ...]]] = []
         for f, ks in self._pending:
@@ -174,14 +177,3 @@ class ConsistentMarginals:
             order.push_back(int(k))
         A, _ = lin.marginal(kv, gtsam.EliminateQR).jacobian(order)
         return np.asarray(np.linalg.inv(A.T @ A))
-
-
-def copy_value(dst: gtsam.Values, src: gtsam.Values, key: int) -> None:
-    """Insert ``src``'s value of ``key`` into ``dst`` (pose, bias or vector by its symbol)."""
-    c = chr(gtsam.Symbol(key).chr())
-    if c == "x":
-        dst.insert(key, src.atPose3(key))
-    elif c == "b":
-        dst.insert(key, src.atConstantBias(key))
-    else:
-        dst.insert(key, src.atVector(key))
