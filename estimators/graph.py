@@ -297,10 +297,8 @@ class SensorNoise:
         res = residual_suite(suite, calibration)
 
         def triad(spec, cal_spec):  # type: ignore[no-untyped-def]
-            white = spec.noise_density_xyz() ** 2 + spec.lsb**2 / (12.0 * spec.odr_hz)
-            rw = np.full(3, spec.bias_rw_density**2)
-            if spec.bias_instability_sigma > 0.0:
-                rw += 2.0 * spec.bias_instability_sigma**2 / spec.bias_tau_s
+            white = spec.white_psd_xyz()
+            rw = np.full(3, spec.bias_rw_density**2) + spec.gm_drive_psd()
             rw_tc = np.full(3, (spec.bias_tempco_per_k * internal_temp_rate_k_per_s) ** 2
                             * drift_horizon_s)
             rw += rw_tc
@@ -320,12 +318,11 @@ class SensorNoise:
         (a_w, a_rw, a_b, a_ax, a_tc, a_rwtc), a_gm = triad(suite.accel, res.accel)
         (g_w, g_rw, g_b, g_ax, g_tc, g_rwtc), g_gm = triad(suite.gyro, res.gyro)
         mag = suite.mag
-        mag_sample = math.sqrt(float(mag.noise_density_xyz().max()) ** 2 * mag.odr_hz
-                               + mag.lsb**2 / 12.0)
+        mag_sample = float(mag.sample_sigma_xyz().max())
         mag_axis = math.hypot(res.mag.scale_factor_sigma, res.mag.misalignment_sigma_rad
                               ) * field_t
         baro = suite.baro
-        baro_sigma = math.sqrt(baro.noise_sigma**2 + baro.lsb**2 / 12.0)
+        baro_sigma = baro.sample_sigma()
         baro_bias = math.hypot(res.baro.turn_on_bias_sigma,
                                baro.bias_tempco_per_k * internal_temp_change_k)
         # floors keep an error-free datasheet (e.g. "paper_implied") numerically usable

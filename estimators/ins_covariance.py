@@ -66,7 +66,7 @@ from numpy.typing import NDArray
 
 from inswind.estimators.strapdown import FrameSums
 from inswind.models import earth
-from inswind.models.sensors import Calibration, SensorSuite, TriadSpec, residual_suite
+from inswind.models.sensors import Calibration, SensorSuite, residual_suite
 
 __all__ = ["InsErrorSpec", "InsCovariance", "N_STATES", "initial_covariance"]
 
@@ -76,12 +76,6 @@ N_STATES = 36
 PSI, VEL, POS = slice(0, 3), slice(3, 6), slice(6, 9)
 BA, BAM, BG, BGM = slice(9, 12), slice(12, 15), slice(15, 18), slice(18, 21)
 EG, KA, KG = slice(21, 30), slice(30, 33), slice(33, 36)
-
-
-def _white(spec: TriadSpec) -> FloatArray:
-    """Per-axis white-noise density incl. quantisation (unit/sqrt(Hz))."""
-    q = spec.lsb / math.sqrt(12.0) / math.sqrt(spec.odr_hz) if spec.lsb > 0 else 0.0
-    return np.sqrt(spec.noise_density_xyz() ** 2 + q * q)
 
 
 @dataclass(frozen=True)
@@ -123,15 +117,15 @@ class InsErrorSpec:
                          a.scale_factor_sigma * g0])
         a_bias = np.sqrt(a.turn_on_bias_sigma_xyz() ** 2 + fold**2)
         return cls(
-            accel_white=_white(a), accel_bias=a_bias,
+            accel_white=a.white_density_xyz(), accel_bias=a_bias,
             accel_gm_sigma=a.bias_instability_sigma, accel_gm_tau_s=a.bias_tau_s,
             accel_rw=a.bias_rw_density, accel_tempco=a.bias_tempco_per_k,
-            gyro_white=_white(g),
+            gyro_white=g.white_density_xyz(),
             gyro_bias=g.turn_on_bias_sigma_xyz().copy(),
             gyro_gm_sigma=g.bias_instability_sigma, gyro_gm_tau_s=g.bias_tau_s,
             gyro_rw=g.bias_rw_density, gyro_tempco=g.bias_tempco_per_k,
             gyro_sf=g.scale_factor_sigma, gyro_mis=g.misalignment_sigma_rad,
-            mag_white=_white(m), mag_bias=m.turn_on_bias_sigma,
+            mag_white=m.white_density_xyz(), mag_bias=m.turn_on_bias_sigma,
             mag_sf=m.scale_factor_sigma, mag_mis=m.misalignment_sigma_rad,
         )
 

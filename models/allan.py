@@ -133,9 +133,52 @@ def gauss_markov_from_bias_instability(
     return bias_instability / GM_ADEV_PEAK_FACTOR, tau_min_s / GM_TAU_PEAK_FACTOR
 
 
+FLICKER_BANK_RATIO = 4.0  #: ratio of successive correlation times in :func:`flicker_gm_bank`
+
+
+def flicker_gm_bank(bias_instability: float, tau_min_s: float, tau_max_s: float,
+                    ratio: float = FLICKER_BANK_RATIO) -> tuple[NDArray[np.float64], float]:
+    """A sum of independent first-order Gauss-Markov processes with a flat Allan floor:
+    a bias-instability (flicker) floor of level ``bias_instability`` from ``tau_min_s``
+    up to about ``tau_max_s / 8``.
+
+    Flicker noise (PSD ``~ 1/f``, a flat Allan deviation [IEEE952] Annex C) is
+    approximated by Gauss-Markov terms whose correlation times are spaced by a constant
+    ``ratio``, all with the same stationary sigma: a sum of Lorentzian spectra with
+    log-uniform corner frequencies is ``1/f`` between the lowest and highest corner
+    ([Keshner]). The correlation times
+    run from ``tau_min_s / 8`` (below the Allan minimum the white noise dominates) by
+    ``ratio`` up to the first at or above ``tau_max_s``; the common sigma is set so that
+    the bank's Allan deviation at ``tau_min_s`` equals ``bias_instability`` exactly (the
+    sum of the terms' closed-form Allan variances), the same anchor as
+    :func:`gauss_markov_from_bias_instability`. Unlike one Gauss-Markov term, whose Allan
+    deviation falls as ``1/sqrt(tau)`` beyond its peak, the bank keeps the floor out to
+    hours: the bias keeps wandering at the datasheet level over a whole flight.
+
+    Returns
+    -------
+    tau_c_s : ndarray
+        The correlation times (s).
+    sigma : float
+        The stationary sigma of each term (unit of ``bias_instability``).
+    """
+    if not (bias_instability >= 0.0 and tau_min_s > 0.0 and tau_max_s > tau_min_s
+            and ratio > 1.0):
+        raise ValueError("flicker_gm_bank needs bias_instability >= 0, 0 < tau_min_s < "
+                         "tau_max_s and ratio > 1")
+    taus = [tau_min_s / 8.0]
+    while taus[-1] < tau_max_s:
+        taus.append(taus[-1] * ratio)
+    tau_c = np.array(taus)
+    unit = float(np.sqrt(sum(gauss_markov_adev(tau_min_s, 1.0, t) ** 2 for t in tau_c)))
+    return tau_c, bias_instability / unit
+
+
 __all__ = [
+    "FLICKER_BANK_RATIO",
     "GM_ADEV_PEAK_FACTOR",
     "GM_TAU_PEAK_FACTOR",
+    "flicker_gm_bank",
     "gauss_markov_adev",
     "gauss_markov_from_bias_instability",
     "overlapping_adev",

@@ -56,8 +56,9 @@ Scalar sensors (pressure, temperature)::
 Simplifications (each makes the sensor look better than it is, except where noted): no
 g-sensitivity of the gyros, no vibration rectification, no hysteresis, no thermal transients,
 a single Gauss-Markov term stands in for the flicker floor of the Allan curve (it matches the
-datasheet minimum and is lower on either side), no bias random walk unless a datasheet gives
-one, the sensor's internal filter and group delay are not modelled.
+datasheet minimum and is lower on either side; ``bias_instability="flicker"`` draws a flicker
+floor instead, to test the estimators against this one), no bias random walk unless a
+datasheet gives one, the sensor's internal filter and group delay are not modelled.
 
 Sampling. The truth must arrive at ``odr_hz``; ``measure(..., truth_rate_hz=R)`` with ``R`` an
 integer multiple ``m`` of ``odr_hz`` block-averages each run of ``m`` truth samples (an ideal
@@ -85,10 +86,21 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.signal import lfilter
 
 from inswind import InswindError
-from inswind.models.allan import GM_ADEV_PEAK_FACTOR, gauss_markov_from_bias_instability
+from inswind.models.allan import (
+    GM_ADEV_PEAK_FACTOR,
+    GM_TAU_PEAK_FACTOR,
+    flicker_gm_bank,
+    gauss_markov_from_bias_instability,
+)
 
 Calibration = Literal["none", "ground_calibrated", "factory"]
 CALIBRATIONS: tuple[str, ...] = get_args(Calibration)
+#: how the simulator draws the in-run bias: the datasheet's one Gauss-Markov term, or a
+#: flicker floor (:func:`inswind.models.allan.flicker_gm_bank`) of the same Allan minimum
+BiasInstabilityModel = Literal["gauss_markov", "flicker"]
+BIAS_INSTABILITY_MODELS: tuple[str, ...] = get_args(BiasInstabilityModel)
+#: the flicker bank's longest correlation time (s): its Allan floor stays flat to ~2 h
+FLICKER_TAU_MAX_S = 16 * 3600.0
 
 # --- unit conversions (SI inside) ---------------------------------------------------------
 G0_MPS2 = 9.80665                        #: standard gravity, m/s^2 (datasheet "g")
@@ -214,6 +226,34 @@ class TriadSpec:
         v = self.turn_on_bias_sigma_axes
         return np.array(v if v is not None else (self.turn_on_bias_sigma,) * 3, dtype=float)
 
+    # -- the datasheet as noise: the one mapping the simulator's estimators use (factor
+    #    graph, raw INS covariance, bound)
+    def white_psd_xyz(self) -> NDArray[np.float64]:
+        """Per-axis white-noise PSD of the output, ``N^2 + lsb^2 / (12 odr)``
+        (unit^2/Hz), shape (3,): the datasheet density and the output quantisation, white
+        at the output rate (uniform rounding error of variance ``lsb^2 / 12`` per sample,
+        [Widrow])."""
+        return self.noise_density_xyz() ** 2 + self.lsb**2 / (12.0 * self.odr_hz)
+
+    def white_density_xyz(self) -> NDArray[np.float64]:
+        """Per-axis white-noise density incl. quantisation, ``sqrt(white_psd_xyz())``
+        (unit/sqrt(Hz)), shape (3,)."""
+        return np.sqrt(self.white_psd_xyz())
+
+    def sample_sigma_xyz(self) -> NDArray[np.float64]:
+        """Per-axis 1-sigma white noise of one output sample, ``sqrt(N^2 odr + lsb^2 / 12)``
+        (unit), shape (3,): the density over the output bandwidth plus quantisation."""
+        return np.sqrt(self.noise_density_xyz() ** 2 * self.odr_hz + self.lsb**2 / 12.0)
+
+    def gm_drive_psd(self) -> float:
+        """PSD of the white noise driving the first-order Gauss-Markov bias,
+        ``2 sigma_GM^2 / tau`` (unit^2/s^2/Hz; 0 without a Gauss-Markov term): the
+        stationary variance ``sigma_GM^2`` of ``db/dt = -b / tau + w`` ([IEEE952],
+        Annex C)."""
+        if self.bias_instability_sigma <= 0.0:
+            return 0.0
+        return 2.0 * self.bias_instability_sigma**2 / self.bias_tau_s
+
 
 @dataclass(frozen=True)
 class ScalarSpec:
@@ -241,6 +281,11 @@ class ScalarSpec:
             v = getattr(self, k)
             if not (v >= 0.0 and math.isfinite(v)):
                 raise SensorModelError(f"{self.name}: {k} must be finite and >= 0, got {v}")
+
+    def sample_sigma(self) -> float:
+        """1-sigma white noise of one output sample incl. quantisation,
+        ``sqrt(noise_sigma^2 + lsb^2 / 12)`` (unit)."""
+        return math.sqrt(self.noise_sigma**2 + self.lsb**2 / 12.0)
 
 
 @dataclass(frozen=True)
@@ -333,11 +378,24 @@ class TriadErrorModel:
     t_cal_k : float, keyword-only
         Temperature (K) at which the temperature terms vanish (default 298.15 K, datasheet
         reference; a ground calibration would use the launch-site temperature).
+    bias_instability : {"gauss_markov", "flicker"}, keyword-only
+        The in-run bias: the one Gauss-Markov term of the spec (default; the module's
+        stated simplification), or a flicker floor with the same Allan minimum that stays
+        flat out to hours (:func:`~inswind.models.allan.flicker_gm_bank`, correlation
+        times up to ``FLICKER_TAU_MAX_S`` or 16 x the Allan minimum's time). The flicker
+        bank draws from its own stream (spawned from ``rng``), so every other draw is the
+        same with either model: an A/B of the bias model alone. It exists to test the
+        estimators against the simplification, never to make them look better: its bias
+        wanders further over a flight than the single term's.
     """
 
     def __init__(self, spec: TriadSpec, *, calibration: Calibration,
-                 rng: np.random.Generator, t_cal_k: float = T_CAL_K) -> None:
+                 rng: np.random.Generator, t_cal_k: float = T_CAL_K,
+                 bias_instability: BiasInstabilityModel = "gauss_markov") -> None:
         _check_calibration(calibration)
+        if bias_instability not in BIAS_INSTABILITY_MODELS:
+            raise SensorModelError(f"bias_instability {bias_instability!r}: use one of "
+                                   f"{', '.join(BIAS_INSTABILITY_MODELS)}")
         self.spec = spec
         self.calibration: Calibration = calibration
         self.t_cal_k = float(t_cal_k)
@@ -365,6 +423,16 @@ class TriadErrorModel:
         self._gm_drive = spec.bias_instability_sigma * math.sqrt(1.0 - self._phi**2)
         self._rw_step = spec.bias_rw_density * math.sqrt(dt)
         self._white = spec.noise_density_xyz() * math.sqrt(spec.odr_hz)
+        self._flicker: tuple[np.random.Generator, NDArray[np.float64], NDArray[np.float64],
+                             NDArray[np.float64]] | None = None
+        if bias_instability == "flicker" and spec.bias_instability_sigma > 0.0:
+            tau_min = GM_TAU_PEAK_FACTOR * spec.bias_tau_s
+            tau_c, sig = flicker_gm_bank(GM_ADEV_PEAK_FACTOR * spec.bias_instability_sigma,
+                                         tau_min, max(FLICKER_TAU_MAX_S, 16.0 * tau_min))
+            frng = rng.spawn(1)[0]
+            phi = np.exp(-dt / tau_c)
+            state = frng.standard_normal((len(tau_c), 3)) * sig
+            self._flicker = (frng, phi, sig * np.sqrt(1.0 - phi**2), state)
 
     @property
     def constant_errors(self) -> TriadConstantErrors:
@@ -417,11 +485,20 @@ class TriadErrorModel:
         w = rng.standard_normal((n, 3))
         y += w * self._white
         if self._gm_drive > 0.0:
-            drive = rng.standard_normal((n, 3)) * self._gm_drive
-            b_gm, _ = lfilter([1.0], [1.0, -self._phi], drive, axis=0,
-                              zi=(self._phi * self._gm_state)[None, :])
-            self._gm_state = b_gm[-1].copy()
-            y += b_gm
+            drive = rng.standard_normal((n, 3)) * self._gm_drive  # drawn with either model
+            if self._flicker is None:
+                b_gm, _ = lfilter([1.0], [1.0, -self._phi], drive, axis=0,
+                                  zi=(self._phi * self._gm_state)[None, :])
+                self._gm_state = b_gm[-1].copy()
+                y += b_gm
+        if self._flicker is not None:
+            frng, phi, drive_sigma, state = self._flicker
+            for j in range(len(phi)):
+                d = frng.standard_normal((n, 3)) * drive_sigma[j]
+                b_j, _ = lfilter([1.0], [1.0, -phi[j]], d, axis=0,
+                                 zi=(phi[j] * state[j])[None, :])
+                state[j] = b_j[-1]
+                y += b_j
         if self._rw_step > 0.0:
             b_rw = np.cumsum(rng.standard_normal((n, 3)) * self._rw_step, axis=0)
             b_rw += self._rw_state

@@ -55,6 +55,10 @@ class ScenarioSpec:
     # True: the IMU is held at its launch temperature (a thermostat), which removes the
     # datasheet temperature sensitivities from the flight; the covariance study assumes it.
     imu_thermostat: bool = False
+    # the simulated in-run bias: the datasheet's one Gauss-Markov term, or a flicker floor
+    # of the same Allan minimum (models.sensors.TriadErrorModel); the estimators always
+    # assume the datasheet's term, so "flicker" tests them against that simplification
+    bias_instability: Literal["gauss_markov", "flicker"] = "gauss_markov"
     gnss: bool = False
     gnss_jam: tuple[tuple[float, float], ...] = ()   # (start_s, end_s) after release
     # full-strength jamming inside gnss_jam; C/N0 ramps over this many seconds either side

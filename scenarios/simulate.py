@@ -226,9 +226,10 @@ def simulate_scenario(name_or_spec: str | ScenarioSpec, seed: int, *,
     if spec.imu_thermostat:
         temp_int = np.full_like(temp_int, temp_int[0])
     kw: dict[str, Any] = dict(calibration=spec.calibration, t_cal_k=float(temp_int[0]))
-    accel = TriadErrorModel(suite.accel, rng=rngs["accel"], **kw)
-    gyro = TriadErrorModel(suite.gyro, rng=rngs["gyro"], **kw)
-    mag = TriadErrorModel(suite.mag, rng=rngs["mag"], **kw)
+    tri = dict(kw, bias_instability=spec.bias_instability)
+    accel = TriadErrorModel(suite.accel, rng=rngs["accel"], **tri)
+    gyro = TriadErrorModel(suite.gyro, rng=rngs["gyro"], **tri)
+    mag = TriadErrorModel(suite.mag, rng=rngs["mag"], **tri)
     baro = ScalarErrorModel(suite.baro, rng=rngs["baro"], **kw)
     thermo = ScalarErrorModel(suite.temp, rng=rngs["temp"], **kw)
     f_meas = accel.measure(traj.f_b, temp_int, rngs["accel"])
@@ -283,6 +284,7 @@ def simulate_scenario(name_or_spec: str | ScenarioSpec, seed: int, *,
         "gnss": str(spec.gnss), "tracking": str(spec.tracking), "radar": str(spec.radar),
         "line_length_m": str(spec.line_length_m), "duration_s": str(spec.duration_s),
         "prelaunch_s": str(spec.prelaunch_s), "imu_thermostat": str(spec.imu_thermostat),
+        "bias_instability": spec.bias_instability,
     }
     return SimulatedFlight(spec=spec, seed=seed, frames=frames, truth=truth, metadata=metadata,
                            trajectory=traj if keep_trajectory else None)

@@ -31,8 +31,10 @@ process keeps only the ingest path.
 The host runs the frames of all its flights in arrival order on one thread, exactly the
 calls a local session would make, so layers and profiles are those of a local run
 (``tests/test_service_sessions.py``). If the host process dies, every call of its flights
-raises and the table fails those estimators; the flights' recordings are complete and
-resume on the next start.
+raises :class:`EstimatorProcessLostError`; the next flight opened starts a new process, and
+the session table rebuilds each lost flight there by replaying its recording (complete:
+frames are written ahead of processing), publishing only the layers it had not
+published yet (``SessionTable``; ``SessionLimits.estimator_recoveries`` per flight).
 """
 
 from __future__ import annotations
@@ -54,13 +56,17 @@ from inswind import InswindError
 from inswind.contract.telemetry import TelemetryFrame, encode_frame
 from inswind.estimators.base import FlightProfile, LayerWind
 
-__all__ = ["EstimatorHost", "RemoteEstimator", "RemoteEstimatorError"]
+__all__ = ["EstimatorHost", "EstimatorProcessLostError", "RemoteEstimator", "RemoteEstimatorError"]
 
 _TIMEOUT_S = 120.0
 
 
 class RemoteEstimatorError(InswindError):
     """An estimator in the host raised, or the host is gone."""
+
+
+class EstimatorProcessLostError(RemoteEstimatorError):
+    """The host process is gone: its flights' estimator state is lost (not their data)."""
 
 
 # ----------------------------------------------------------------------------- the host
@@ -149,11 +155,138 @@ def _host_main(conn: Any, parent_pid: int, nice: int) -> None:
 
 
 # ------------------------------------------------------------------ the service's side
+class _Link:
+    """One host process and its pipe, queue and threads.
+
+    A :class:`EstimatorHost` replaces its link when the process dies (:meth:`EstimatorHost.
+    open`); a flight keeps the link it was opened on, so every call of a flight whose
+    process is gone raises :class:`EstimatorProcessLostError`, never reaches the new process.
+    """
+
+    def __init__(self, nice: int, method: str, max_backlog: int) -> None:
+        ctx = multiprocessing.get_context(method)
+        self.conn, child = ctx.Pipe(duplex=True)
+        self.process = ctx.Process(  # type: ignore[attr-defined]  # stubs: BaseContext
+            target=_host_main, args=(child, os.getpid(), nice), name="inswind-estimators",
+            daemon=True)
+        self.process.start()
+        child.close()
+        self.out: deque[tuple[Any, ...]] = deque()
+        self.out_cv = threading.Condition()
+        self.max_backlog = max_backlog
+        self.max_backlog_seen = 0
+        self.ids = itertools.count(1)
+        self.replies: dict[int, Future[Any]] = {}
+        self.flights: dict[int, _Flight] = {}
+        self.state_lock = threading.Lock()
+        self.dead: str | None = None
+        self.reader = threading.Thread(target=self._read, name="inswind-estimators-rx",
+                                       daemon=True)
+        self.reader.start()
+        self.sender = threading.Thread(target=self._write, name="inswind-estimators-tx",
+                                       daemon=True)
+        self.sender.start()
+
+    def send(self, msg: tuple[Any, ...]) -> None:
+        """Queue a message for the host (in order); wait while ``max_backlog`` are queued."""
+        with self.out_cv:
+            while len(self.out) >= self.max_backlog and self.dead is None:
+                self.out_cv.wait(1.0)
+            if self.dead is not None:
+                raise EstimatorProcessLostError(f"estimator process gone: {self.dead}")
+            self.out.append(msg)
+            self.max_backlog_seen = max(self.max_backlog_seen, len(self.out))
+            self.out_cv.notify_all()
+
+    def _die(self, why: str) -> None:
+        with self.out_cv:
+            self.dead = self.dead or why
+            self.out.clear()
+            self.out_cv.notify_all()
+        with self.state_lock:
+            pending = list(self.replies.values())
+        for fut in pending:
+            if not fut.done():
+                fut.set_exception(EstimatorProcessLostError("estimator process gone"))
+
+    def _write(self) -> None:
+        while True:
+            with self.out_cv:
+                while not self.out and self.dead is None:
+                    self.out_cv.wait()
+                if self.dead is not None:
+                    return
+                msg = self.out.popleft()
+                self.out_cv.notify_all()
+            try:
+                self.conn.send(msg)
+            except (OSError, ValueError) as exc:
+                self._die(repr(exc))
+                return
+            if msg[0] == "stop":
+                return
+
+    def call(self, kind: str, *args: Any) -> Any:
+        rid = next(self.ids)
+        fut: Future[Any] = Future()
+        with self.state_lock:
+            self.replies[rid] = fut
+        self.send((kind, rid, *args))
+        try:
+            return fut.result(timeout=_TIMEOUT_S)
+        finally:
+            with self.state_lock:
+                self.replies.pop(rid, None)
+
+    def _read(self) -> None:
+        while True:
+            try:
+                msg = self.conn.recv()
+            except (EOFError, OSError) as exc:
+                self._die(repr(exc) or "closed")
+                return
+            if msg[0] == "layers":
+                _, fid, out, errors, snaps = msg
+                with self.state_lock:
+                    flight = self.flights.get(fid)
+                if flight is not None:
+                    flight.deliver(out, errors, snaps)
+            elif msg[0] == "reply":
+                _, rid, result, error = msg
+                with self.state_lock:
+                    waiting = self.replies.get(rid)
+                if waiting is None:
+                    continue
+                fut = waiting
+                if isinstance(result, dict) and isinstance(error, dict):  # finish
+                    fut.set_result((result, error))
+                elif error is not None:
+                    fut.set_exception(RemoteEstimatorError(str(error)))
+                else:
+                    fut.set_result(result)
+
+    def drop(self, fid: int) -> None:
+        with self.state_lock:
+            self.flights.pop(fid, None)
+
+    def close(self) -> None:
+        try:
+            self.send(("stop",))
+        except RemoteEstimatorError:
+            pass
+        self.sender.join(timeout=30)
+        self.process.join(timeout=30)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(timeout=10)
+        self.conn.close()
+
+
 @dataclass
 class _Flight:
     """The service's view of one hosted flight (thread-safe inbox of completed layers)."""
 
-    host: EstimatorHost
+    link: _Link
     fid: int
     names: list[str]
     station_id: str = ""
@@ -174,6 +307,10 @@ class _Flight:
             self.snapshots.update(snaps)
 
     def take(self, name: str) -> list[LayerWind]:
+        if self.link.dead is not None and self.finished is None:
+            # all of the flight's estimators are lost at once (their undelivered layers
+            # too: a rebuild re-creates them)
+            raise EstimatorProcessLostError(f"estimator process gone: {self.link.dead}")
         with self.lock:
             err = self.errors.pop(name, None)
             layers = self.layers.pop(name, [])
@@ -184,13 +321,13 @@ class _Flight:
     def send_frame(self, frame: TelemetryFrame) -> None:
         if frame.t_ns > self.sent_t_ns:
             self.sent_t_ns = frame.t_ns
-            self.host._send(("push", self.fid, encode_frame(frame)))
+            self.link.send(("push", self.fid, encode_frame(frame)))
 
     def finish(self) -> tuple[dict[str, FlightProfile], dict[str, str]]:
         if self.finished is None:
-            self.finished = self.host._call("finish", self.fid)
-            self.host._send(("close", self.fid))
-            self.host._drop(self.fid)
+            self.finished = self.link.call("finish", self.fid)
+            self.link.send(("close", self.fid))
+            self.link.drop(self.fid)
         return self.finished
 
 
@@ -212,7 +349,7 @@ class RemoteEstimator:
 
     def drain(self) -> list[LayerWind]:
         """Wait until the host has processed every frame sent; its layers for this one."""
-        self._flight.host._call("sync")
+        self._flight.link.call("sync")
         return self._flight.take(self.name)
 
     def finish(self) -> FlightProfile:
@@ -240,15 +377,20 @@ class RemoteEstimator:
         """Free the flight in the host (idempotent; any of its estimators may call it)."""
         if self._flight.finished is None:
             self._flight.finished = ({}, {})
-            self._flight.host._drop(self._flight.fid)
+            self._flight.link.drop(self._flight.fid)
             try:
-                self._flight.host._send(("close", self._flight.fid))
+                self._flight.link.send(("close", self._flight.fid))
             except RemoteEstimatorError:
                 pass  # the host is gone: nothing to free
 
 
 class EstimatorHost:
     """A worker process holding estimator sessions (one per session worker thread).
+
+    If the process dies (a crash in native code, the kernel's OOM killer), its flights'
+    calls raise :class:`EstimatorProcessLostError`, and the next :meth:`open` starts a new
+    process (``restarts`` counts them); the session table rebuilds the lost flights in it
+    from their recordings (``SessionTable``, ``SessionLimits.estimator_recoveries``).
 
     Parameters
     ----------
@@ -261,139 +403,57 @@ class EstimatorHost:
     def __init__(self, nice: int = 0, method: str = "spawn", max_backlog: int = 16384) -> None:
         if method not in ("spawn", "forkserver"):
             raise ValueError(f"start method {method!r}: use spawn or forkserver")
-        ctx = multiprocessing.get_context(method)
-        self._conn, child = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(  # type: ignore[attr-defined]  # stubs: BaseContext
-            target=_host_main, args=(child, os.getpid(), nice), name="inswind-estimators",
-            daemon=True)
-        self.process.start()
-        child.close()
-        self._out: deque[tuple[Any, ...]] = deque()
-        self._out_cv = threading.Condition()
-        self._max_backlog = max_backlog
-        self.max_backlog_seen = 0
-        self._ids = itertools.count(1)
+        self._args = (nice, method, max_backlog)
         self._fids = itertools.count(1)
-        self._replies: dict[int, Future[Any]] = {}
-        self._flights: dict[int, _Flight] = {}
-        self._state_lock = threading.Lock()
-        self._dead: str | None = None
-        self._reader = threading.Thread(target=self._read, name="inswind-estimators-rx",
-                                        daemon=True)
-        self._reader.start()
-        self._sender = threading.Thread(target=self._write, name="inswind-estimators-tx",
-                                        daemon=True)
-        self._sender.start()
+        self._lock = threading.Lock()
+        self._link = _Link(*self._args)
+        self.restarts = 0
 
-    # -- plumbing
-    def _send(self, msg: tuple[Any, ...]) -> None:
-        """Queue a message for the host (in order); wait while ``max_backlog`` are queued."""
-        with self._out_cv:
-            while len(self._out) >= self._max_backlog and self._dead is None:
-                self._out_cv.wait(1.0)
-            if self._dead is not None:
-                raise RemoteEstimatorError(f"estimator process gone: {self._dead}")
-            self._out.append(msg)
-            self.max_backlog_seen = max(self.max_backlog_seen, len(self._out))
-            self._out_cv.notify_all()
+    @property
+    def pid(self) -> int | None:
+        """The current process's id."""
+        return self._link.process.pid  # type: ignore[no-any-return]
+
+    @property
+    def alive(self) -> bool:
+        """Whether the current process is known to be running."""
+        return self._link.dead is None
+
+    @property
+    def max_backlog_seen(self) -> int:
+        return self._link.max_backlog_seen
 
     def backlog(self) -> int:
         """Messages queued for the host and not yet written to its pipe."""
-        return len(self._out)
+        return len(self._link.out)
 
-    def _write(self) -> None:
-        while True:
-            with self._out_cv:
-                while not self._out:
-                    self._out_cv.wait()
-                msg = self._out.popleft()
-                self._out_cv.notify_all()
-            try:
-                self._conn.send(msg)
-            except (OSError, ValueError) as exc:
-                self._dead = self._dead or repr(exc)
-                with self._out_cv:
-                    self._out.clear()
-                    self._out_cv.notify_all()
-                return
-            if msg[0] == "stop":
-                return
-
-    def _call(self, kind: str, *args: Any) -> Any:
-        rid = next(self._ids)
-        fut: Future[Any] = Future()
-        with self._state_lock:
-            self._replies[rid] = fut
-        self._send((kind, rid, *args))
-        try:
-            return fut.result(timeout=_TIMEOUT_S)
-        finally:
-            with self._state_lock:
-                self._replies.pop(rid, None)
-
-    def _read(self) -> None:
-        while True:
-            try:
-                msg = self._conn.recv()
-            except (EOFError, OSError) as exc:
-                self._dead = repr(exc) or "closed"
-                with self._out_cv:
-                    self._out_cv.notify_all()
-                with self._state_lock:
-                    pending = list(self._replies.values())
-                for fut in pending:
-                    if not fut.done():
-                        fut.set_exception(RemoteEstimatorError("estimator process gone"))
-                return
-            if msg[0] == "layers":
-                _, fid, out, errors, snaps = msg
-                with self._state_lock:
-                    flight = self._flights.get(fid)
-                if flight is not None:
-                    flight.deliver(out, errors, snaps)
-            elif msg[0] == "reply":
-                _, rid, result, error = msg
-                with self._state_lock:
-                    waiting = self._replies.get(rid)
-                if waiting is None:
-                    continue
-                fut = waiting
-                if isinstance(result, dict) and isinstance(error, dict):  # finish
-                    fut.set_result((result, error))
-                elif error is not None:
-                    fut.set_exception(RemoteEstimatorError(str(error)))
-                else:
-                    fut.set_result(result)
+    def _current(self) -> _Link:
+        """The live link, a new process if the last one died."""
+        with self._lock:
+            if self._link.dead is not None:
+                old = self._link
+                self._link = _Link(*self._args)
+                self.restarts += 1
+                old.conn.close()
+            return self._link
 
     # -- API
     def warm_up(self) -> int:
         """Import the estimators in the host now (returns its pid)."""
-        return int(self._call("warm"))
+        return int(self._current().call("warm"))
 
     def open(self, factory: str, names: list[str], frame: TelemetryFrame,
              options: Any) -> list[RemoteEstimator]:
         """Build a flight's estimators in the host with ``factory(names, frame, options)``
-        (``module:callable``, importable there)."""
+        (``module:callable``, importable there); in a new process if the last one died."""
+        link = self._current()
         fid = next(self._fids)
-        made = self._call("open", fid, factory, list(names), encode_frame(frame), options)
-        flight = _Flight(self, fid, list(made), frame.station_id, frame.sonde_id)
-        with self._state_lock:
-            self._flights[fid] = flight
+        made = link.call("open", fid, factory, list(names), encode_frame(frame), options)
+        flight = _Flight(link, fid, list(made), frame.station_id, frame.sonde_id)
+        with link.state_lock:
+            link.flights[fid] = flight
         return [RemoteEstimator(flight, n) for n in made]
-
-    def _drop(self, fid: int) -> None:
-        with self._state_lock:
-            self._flights.pop(fid, None)
 
     def close(self) -> None:
         """Stop the process (its flights are gone; recordings resume them)."""
-        try:
-            self._send(("stop",))
-        except RemoteEstimatorError:
-            pass
-        self._sender.join(timeout=30)
-        self.process.join(timeout=30)
-        if self.process.is_alive():
-            self.process.terminate()
-            self.process.join(timeout=10)
-        self._conn.close()
+        self._link.close()

@@ -16,6 +16,8 @@ Exposed names (``/metrics`` on ``127.0.0.1:<port>``):
   bus to the end of publishing what it produced.
 * ``inswind_queue_depth`` (gauge) — samples waiting in the worker queues.
 * ``inswind_resumed_flights_total`` — flights rebuilt from recordings at start.
+* ``inswind_estimator_recoveries_total`` — open flights rebuilt in a new estimator
+  process from their recordings after their estimator process died.
 * ``inswind_recordings_quarantined_total`` — unfinished recordings that failed their
   checks at resume (CRC, undecodable, implausible frames) and were moved aside.
 * ``inswind_thread_failures_total{thread}`` — service threads ended by an unexpected
@@ -78,6 +80,9 @@ class Metrics:
                                  buckets=LATENCY_BUCKETS_S, registry=r)
         self.queue_depth = Gauge("inswind_queue_depth", "Samples waiting in worker queues",
                                  registry=r)
+        self.estimator_recoveries = Counter(
+            "inswind_estimator_recoveries", "Flights rebuilt in a new estimator process from "
+            "their recordings after their estimator process died", registry=r)
         self.resumed = Counter("inswind_resumed_flights", "Flights resumed from recordings",
                                registry=r)
         self.quarantined = Counter("inswind_recordings_quarantined",

@@ -77,7 +77,7 @@ from inswind.estimators.base import (
 )
 from inswind.service import keys
 from inswind.service.config import ProductsSection
-from inswind.service.estimation import RemoteEstimator
+from inswind.service.estimation import EstimatorProcessLostError, RemoteEstimator
 from inswind.service.finals import FinalJob, FinalResult, FinalRunner, FinalSpec
 from inswind.service.keys import BadKeyError, FlightKey
 from inswind.service.logs import Logger
@@ -151,12 +151,18 @@ def inline_finisher(job: Callable[[], None]) -> None:
 
 @dataclass(frozen=True)
 class SessionLimits:
+    """Per-flight limits of a :class:`SessionTable` (from ``[service]``; see
+    :class:`inswind.service.config.ServiceSection` for the first six).
+    ``estimator_recoveries``: how many times an open flight whose estimator process died
+    is rebuilt from its recording in a new one (:meth:`SessionTable._recover`)."""
+
     silence_timeout_s: float = 120.0
     max_time_jump_s: float = 3600.0
     max_seq_jump: int = 100_000
     status_every: int = 1
     finished_cache: int = 1000
     final_timeout_s: float = 240.0
+    estimator_recoveries: int = 1
 
 
 def check_encoding(encoding: str | None) -> None:
@@ -228,6 +234,8 @@ class FlightSession:
     sonde_config: str | None = None
     final: FinalSpec | None = None
     ended_ns: int = 0
+    lost: set[str] = field(default_factory=set)
+    recoveries: int = 0
 
     @property
     def provisional(self) -> frozenset[str]:
@@ -392,20 +400,27 @@ class SessionTable:
             except Exception as exc:  # noqa: BLE001 - isolation
                 self._estimator_failed(session, est.name, exc, "push")
                 continue
+            emitted = session.emitted.setdefault(est.name, set())
             for layer in layers:
+                if (layer.kind, layer.index) in emitted:  # published before a recovery
+                    continue
                 session.layers[est.name] = session.layers.get(est.name, 0) + 1
-                session.emitted.setdefault(est.name, set()).add((layer.kind, layer.index))
+                emitted.add((layer.kind, layer.index))
                 out.append(layer)
         return out
 
     def _estimator_failed(self, session: FlightSession, name: str, exc: BaseException,
                           where: str) -> None:
         session.failed[name] = f"{where}: {exc!r}"[:500]
+        if isinstance(exc, EstimatorProcessLostError):
+            session.lost.add(name)
         self.metrics.estimator_errors.labels(name).inc()
         self.log.log("error", "estimator_failed", flight=str(session.key), estimator=name,
                      where=where, error=repr(exc)[:500],
                      traceback=traceback.format_exc(limit=5)[-2000:])
-        if not session.live_estimators and session.state != "failed":
+        recoverable = bool(session.lost) and (
+            session.recoveries < self.limits.estimator_recoveries)
+        if not session.live_estimators and session.state != "failed" and not recoverable:
             session.state = "failed"
             self.metrics.sessions_failed.inc()
 
@@ -428,6 +443,9 @@ class SessionTable:
     def _accept(self, session: FlightSession, frame: TelemetryFrame, payload: bytes,
                 rx_ns: int) -> None:
         assert session.recorder is not None
+        if session.lost:
+            self._recover(session)
+        assert session.recorder is not None
         session.recorder.append(frame.t_ns, bytes(payload))  # write-ahead, before processing
         session.last_seq = frame.seq
         session.last_t_ns = frame.t_ns
@@ -443,6 +461,61 @@ class SessionTable:
         elif session.frames_accepted % self.limits.status_every == 0 or layers:
             self._publish_status(session)
         self.metrics.latency.observe(max(0, self.clock_ns() - rx_ns) / 1e9)
+
+    # ----------------------------------------------------------------- recovery
+    def _recover(self, session: FlightSession, reopen: bool = True) -> None:
+        """Rebuild a flight whose estimator process died (``session.lost``).
+
+        The flight's estimators are made again by the factory (which opens them in a new
+        process) and every frame of the recording is replayed through them, as a resume
+        does; the frames are queued to the process, not waited for, so the other flights'
+        acknowledgements are not held up. Estimators are deterministic, so the replay
+        re-creates the layers already published with the same values: :meth:`_push`
+        publishes only the ``(kind, index)`` not published before. An estimator that had
+        failed on its own (an exception, not the process) stays failed. A flight is
+        recovered at most ``limits.estimator_recoveries`` times (a frame that kills the
+        process would otherwise kill it again on every replay); after that its lost
+        estimators stay failed, and its recording and final batch are unaffected."""
+        lost, session.lost = session.lost, set()
+        if session.recoveries >= self.limits.estimator_recoveries:
+            self.log.log("error", "estimators_not_recovered", flight=str(session.key),
+                         estimators=sorted(lost), recoveries=session.recoveries)
+            self._fail_if_none_left(session)
+            return
+        session.recoveries += 1
+        assert session.recorder is not None
+        session.recorder.close()
+        session.recorder = None
+        try:
+            stored = self.store.read_flight_frames(session.key, session.flight_id)
+            plan = as_plan(self.factory(stored.frames[0]))
+        except Exception as exc:  # noqa: BLE001 - isolation: the flight stays failed
+            self.log.log("error", "estimators_not_recovered", flight=str(session.key),
+                         estimators=sorted(lost), error=repr(exc)[:500])
+            if reopen:
+                session.recorder = self.store.open_segment(session.key, session.flight_id)
+            self._fail_if_none_left(session)
+            return
+        session.estimators = list(plan.estimators)
+        for name in lost:
+            session.failed.pop(name, None)
+        if session.live_estimators and session.state == "failed":
+            session.state = "active"
+        replayed: list[LayerWind] = []
+        for frame in stored.frames:
+            replayed.extend(self._push(session, frame))
+        if reopen:
+            session.recorder = self.store.open_segment(session.key, session.flight_id)
+        self.metrics.estimator_recoveries.inc()
+        self.log.log("warning", "estimators_recovered", flight=str(session.key),
+                     estimators=sorted(lost), frames=len(stored.frames),
+                     recovery=session.recoveries)
+        self._publish_layers(session, replayed)
+
+    def _fail_if_none_left(self, session: FlightSession) -> None:
+        if not session.live_estimators and session.state != "failed":
+            session.state = "failed"
+            self.metrics.sessions_failed.inc()
 
     # ----------------------------------------------------------------- resume
     def resume(self, stored: StoredFlight) -> None:
@@ -548,6 +621,8 @@ class SessionTable:
         finish. A successful batch is published as soon as it is done, whether or not
         the live part is; the flight is marked finished when both are (``_Finishing``)."""
         try:
+            if session.lost and session.recorder is not None:
+                self._recover(session, reopen=False)
             if session.recorder is not None:
                 session.recorder.close()  # the batch reads the complete recording
             live_names = {e.name for e in session.live_estimators}

@@ -20,6 +20,7 @@ from inswind.models.sensors import (
     PAPER_IMPLIED,
     PRESETS,
     ScalarErrorModel,
+    ScalarSpec,
     SensorModelError,
     TriadErrorModel,
     TriadSpec,
@@ -385,3 +386,66 @@ def test_presets_have_the_expected_keys_and_sources() -> None:
             assert spec.source and spec.source != "..."
     with pytest.raises(SensorModelError):
         sensors.get_suite("hg1700")
+
+
+def test_datasheet_to_noise_mapping_closed_forms() -> None:
+    """The one datasheet-to-noise mapping (graph, raw INS covariance and bound use it):
+    a hand-worked spec. N = 1e-3 unit/sqrt(Hz), lsb = 0.012, 100 Hz: PSD = 1e-6 +
+    0.012^2 / 1200 = 1.12e-6; one sample: sqrt(1e-6 * 100 + 0.012^2 / 12) =
+    sqrt(1.12e-4); Gauss-Markov sigma 0.01, tau 100 s: drive 2 * 1e-4 / 100 = 2e-6."""
+    spec = TriadSpec(name="hand", full_scale=math.inf, lsb=0.012, noise_density=1e-3,
+                     turn_on_bias_sigma=0.0, bias_instability_sigma=0.01, bias_tau_s=100.0,
+                     odr_hz=100.0)
+    np.testing.assert_allclose(spec.white_psd_xyz(), 1.12e-6, rtol=1e-12)
+    np.testing.assert_allclose(spec.white_density_xyz(), math.sqrt(1.12e-6), rtol=1e-12)
+    np.testing.assert_allclose(spec.sample_sigma_xyz(), math.sqrt(1.12e-4), rtol=1e-12)
+    assert spec.gm_drive_psd() == pytest.approx(2e-6, rel=1e-12)
+    assert replace(spec, bias_instability_sigma=0.0).gm_drive_psd() == 0.0
+    baro = ScalarSpec(name="hand", full_scale_min=1000.0, full_scale_max=120000.0, lsb=1.0,
+                      noise_sigma=1.5, turn_on_bias_sigma=0.0)
+    assert baro.sample_sigma() == pytest.approx(math.sqrt(2.25 + 1.0 / 12.0), rel=1e-12)
+
+
+def test_flicker_bank_has_a_flat_allan_floor_at_the_datasheet_minimum() -> None:
+    """Closed forms: the bank's Allan deviation (root-sum-square of its terms' Gauss-Markov
+    closed forms) equals the bias instability at the Allan minimum's time and stays within
+    10 % of it out to 2 h, where one Gauss-Markov term of the same minimum has fallen to a
+    third of it (its ADEV falls as 1/sqrt(tau) beyond the peak)."""
+    bi, tau_min = 1e-3, 300.0
+    tau_c, sig = allan.flicker_gm_bank(bi, tau_min, sensors.FLICKER_TAU_MAX_S)
+    assert np.all(np.diff(np.log(tau_c)) == pytest.approx(math.log(4.0)))
+    tau = np.array([tau_min, 1000.0, 3000.0, 7200.0])
+    adev = np.sqrt(sum(allan.gauss_markov_adev(tau, sig, t) ** 2 for t in tau_c))
+    assert adev[0] == pytest.approx(bi, rel=1e-12)
+    assert np.all(np.abs(adev / bi - 1.0) < 0.10)
+    s_gm, t_gm = allan.gauss_markov_from_bias_instability(bi, tau_min)
+    assert allan.gauss_markov_adev(7200.0, s_gm, t_gm) < 0.35 * bi
+
+
+def test_flicker_bias_model_draws_the_flat_floor_and_leaves_other_draws_alone() -> None:
+    """Monte Carlo of the simulator's flicker option on a noise-free gyro with only a bias
+    instability (BI 1e-4 rad/s, minimum at 100 s, 10 Hz, 8 h): the record's overlapping
+    ADEV is at BI at 100 s and still near it at 1000 s, where the Gauss-Markov model is at
+    0.51 BI (closed form); the constant draws (bias, scale factor) are the same with
+    either model."""
+    s_gm, t_gm = allan.gauss_markov_from_bias_instability(1e-4, 100.0)
+    spec = _quiet(PRESETS["tactical"].gyro, bias_instability_sigma=s_gm, bias_tau_s=t_gm,
+                  odr_hz=10.0, turn_on_bias_sigma=1e-3, full_scale=math.inf)
+    n = int(8 * 3600 * spec.odr_hz)
+    out = {}
+    for model in ("gauss_markov", "flicker"):
+        rng = np.random.default_rng(7)
+        tm = TriadErrorModel(spec, calibration="none", rng=rng, bias_instability=model)
+        y = tm.measure(np.zeros((n, 3)), None, rng) - tm.constant_errors.bias
+        out[model] = (tm.constant_errors.bias, np.array(
+            [allan.overlapping_adev(y[:, i], spec.odr_hz, [100.0, 1000.0])[1] for i in range(3)]))
+    np.testing.assert_array_equal(out["flicker"][0], out["gauss_markov"][0])
+    fl, gm = out["flicker"][1], out["gauss_markov"][1]
+    assert np.mean(fl[:, 0]) == pytest.approx(1e-4, rel=0.10)
+    assert np.mean(fl[:, 1]) == pytest.approx(1e-4, rel=0.25)
+    assert np.mean(gm[:, 1]) == pytest.approx(
+        float(allan.gauss_markov_adev(1000.0, s_gm, t_gm)), rel=0.25)
+    assert float(allan.gauss_markov_adev(1000.0, s_gm, t_gm)) < 0.55e-4
+    with pytest.raises(SensorModelError):
+        TriadErrorModel(spec, calibration="none", rng=np.random.default_rng(1),
+                        bias_instability="pink")  # type: ignore[arg-type]

@@ -134,8 +134,7 @@ class TriadBudget:
     @classmethod
     def from_spec(cls, spec: TriadSpec, *, constants_removed: bool) -> TriadBudget:
         """The spec's terms; ``constants_removed`` zeroes ``b_on``, ``S`` and ``M``."""
-        q = spec.lsb / math.sqrt(12.0 * spec.odr_hz) if spec.lsb > 0 else 0.0
-        white = np.sqrt(spec.noise_density_xyz() ** 2 + q * q)
+        white = spec.white_density_xyz()
         k2 = (spec.nonlinearity_fs / spec.full_scale if math.isfinite(spec.full_scale)
               else 0.0)
         return cls(
@@ -160,7 +159,7 @@ class ScalarBudget:
     @classmethod
     def from_spec(cls, spec: ScalarSpec, *, constants_removed: bool) -> ScalarBudget:
         """The spec's terms; ``constants_removed`` zeroes the turn-on offset."""
-        return cls(noise=math.sqrt(spec.noise_sigma ** 2 + spec.lsb ** 2 / 12.0),
+        return cls(noise=spec.sample_sigma(),
                    bias=0.0 if constants_removed else spec.turn_on_bias_sigma,
                    tempco=spec.bias_tempco_per_k)
 
