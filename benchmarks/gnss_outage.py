@@ -39,6 +39,18 @@ estimator's floor with GNSS, to read the outage figures against.
     python benchmarks/gnss_outage.py --seeds 1,2,3 --outages 300 --presets paper \\
         --calibrations none,factory --out gnss_outage.jsonl
     python benchmarks/gnss_outage.py --summary-only --out gnss_outage.jsonl --markdown
+
+``--scenario`` flies another scenario's trajectory and wind (its own jamming replaced by
+the outage here) and ``--jam-start`` moves the outage (s after release), e.g. into the
+idealised jet of ``gnss_jam_20min_jet`` (peak 50 m/s at 11 km above mean sea level; the
+simulated sonde of seed 1 crosses the peak speed 2222 s after release: a 10-minute
+outage from 1920 s is centred on it)::
+
+    python benchmarks/gnss_outage.py --scenario gnss_jam_20min_jet --jam-start 1920 \\
+        --outages 600 --seeds 1,2,3 --presets consumer,industrial,tactical \\
+        --calibrations factory --out gnss_outage.jsonl
+
+Rows of another scenario or start carry them in the outage column.
 """
 
 from __future__ import annotations
@@ -86,13 +98,15 @@ def no_fix_intervals_s(t_after_launch_s: np.ndarray, ok: np.ndarray,
 
 
 def run_flight(outage_s: float, preset: str, calibration: str, seed: int,
-               modes: Sequence[str] = MODES) -> dict[str, Any]:
+               modes: Sequence[str] = MODES, scenario: str = SCENARIO,
+               jam_start_s: float = JAM_START_S) -> dict[str, Any]:
     """Simulate one jammed flight, run ``fgo`` in each mode and the bound; per-layer
     records of the outage layers per mode."""
     t0 = time.monotonic()
-    fl = simulate_scenario(SCENARIO, seed, duration_s=JAM_START_S + outage_s + AFTER_S,
+    duration_s = jam_start_s + outage_s + AFTER_S
+    fl = simulate_scenario(scenario, seed, duration_s=duration_s,
                            sensor_preset=preset, calibration=calibration,
-                           gnss_jam=((JAM_START_S, JAM_START_S + outage_s),),
+                           gnss_jam=((jam_start_s, jam_start_s + outage_s),),
                            keep_trajectory=True)
     tn = np.array([s.t_ns for s in fl.truth])
     w = np.array([s.wind_n_mps for s in fl.truth])
@@ -104,15 +118,16 @@ def run_flight(outage_s: float, preset: str, calibration: str, seed: int,
     aiding = aiding_of("fgo", overrides=(("gnss", True),), internal_temperature=itemp)
     assert aiding is not None
     t1 = time.monotonic()
-    bres = run_scenario_bound(preset, calibration, aiding, scenario=SCENARIO, seed=seed,
-                              duration_s=JAM_START_S + outage_s + AFTER_S,
+    bres = run_scenario_bound(preset, calibration, aiding, scenario=scenario, seed=seed,
+                              duration_s=duration_s,
                               gnss_outages_s=outages, trajectory=fl.trajectory)
     bound_s = time.monotonic() - t1
     fl.trajectory = None  # ~60 MB: not needed any more
     comp = {k: np.sqrt(0.5 * (en[:, 0] ** 2 + en[:, 1] ** 2))
             for k, en in (("filter", bres.filter_en), ("smoother", bres.smoother_en))}
     rec: dict[str, Any] = dict(outage_s=outage_s, preset=preset, calibration=calibration,
-                               seed=seed, aiding=aiding, no_fix_s=outages,
+                               seed=seed, scenario=scenario, jam_start_s=jam_start_s,
+                               aiding=aiding, no_fix_s=outages,
                                sim_s=t1 - t0, bound_s=bound_s, modes={})
     for mode in modes:
         t2 = time.monotonic()
@@ -200,27 +215,46 @@ def summarize(flights: Iterable[dict[str, Sequence[Any]]]) -> dict[str, float]:
 
 
 # --- driver ---------------------------------------------------------------------------------
-def _key(outage_s: float, preset: str, cal: str, seed: int) -> tuple[float, str, str, int]:
-    return (float(outage_s), preset, cal, int(seed))
+Key = tuple[float, str, str, int, str, float]
 
 
-def _done(path: Path) -> dict[tuple[float, str, str, int], dict[str, Any]]:
-    out: dict[tuple[float, str, str, int], dict[str, Any]] = {}
+def _key(outage_s: float, preset: str, cal: str, seed: int, scenario: str = SCENARIO,
+         jam_start_s: float = JAM_START_S) -> Key:
+    return (float(outage_s), preset, cal, int(seed), scenario, float(jam_start_s))
+
+
+def _rkey(r: dict[str, Any]) -> Key:
+    """A record's key (records without scenario / start are the defaults')."""
+    return _key(r["outage_s"], r["preset"], r["calibration"], r["seed"],
+                r.get("scenario", SCENARIO), r.get("jam_start_s", JAM_START_S))
+
+
+def _done(path: Path) -> dict[Key, dict[str, Any]]:
+    out: dict[Key, dict[str, Any]] = {}
     if path.exists():
         for line in path.read_text().splitlines():
             if line.strip():
                 r = json.loads(line)
-                out[_key(r["outage_s"], r["preset"], r["calibration"], r["seed"])] = r
+                out[_rkey(r)] = r
     return out
 
 
-def _work(args: tuple[float, str, str, int, tuple[str, ...]]) -> dict[str, Any]:
-    outage_s, preset, cal, seed, modes = args
+def _work(args: tuple[float, str, str, int, tuple[str, ...], str, float]) -> dict[str, Any]:
+    outage_s, preset, cal, seed, modes, scenario, start = args
     try:
-        return run_flight(outage_s, preset, cal, seed, modes)
+        return run_flight(outage_s, preset, cal, seed, modes, scenario, start)
     except Exception as exc:  # noqa: BLE001 - one failed flight is reported, the rest run
         return dict(outage_s=outage_s, preset=preset, calibration=cal, seed=seed,
+                    scenario=scenario, jam_start_s=start,
                     error=f"{type(exc).__name__}: {exc}")
+
+
+def _case_label(outage_s: float, scenario: str, jam_start_s: float) -> str:
+    """The outage cell: its length in minutes, and where it starts when not the default."""
+    label = f"{outage_s / 60:g}"
+    if scenario != SCENARIO or jam_start_s != JAM_START_S:
+        label += f" ({scenario}, from {jam_start_s:g} s)"
+    return label
 
 
 _MODE_WORD = {"fixed_lag": "live", "batch": "batch"}
@@ -229,18 +263,20 @@ _PRESET_ORDER = ("paper", "consumer", "industrial", "tactical")
 
 def table(records: Iterable[dict[str, Any]], markdown: bool = False) -> str:
     """The pooled table of the records (one row per outage, preset, calibration, mode)."""
-    groups: dict[tuple[float, str, str, str], list[dict[str, Any]]] = {}
-    fix: dict[tuple[float, str, str, str], list[dict[str, Any]]] = {}
-    seeds: dict[tuple[float, str, str, str], list[int]] = {}
+    groups: dict[tuple[float, str, str, str, str, float], list[dict[str, Any]]] = {}
+    fix: dict[tuple[float, str, str, str, str, float], list[dict[str, Any]]] = {}
+    seeds: dict[tuple[float, str, str, str, str, float], list[int]] = {}
     for r in records:
         if "error" in r:
             continue
+        _, _, _, _, scen, start = _rkey(r)
         for mode, m in r["modes"].items():
-            k = (r["outage_s"], r["preset"], r["calibration"], mode)
+            k = (r["outage_s"], r["preset"], r["calibration"], mode, scen, start)
             groups.setdefault(k, []).append(m["layers"])
             fix.setdefault(k, []).append(m.get("fix_layers") or {"err_u": []})
             seeds.setdefault(k, []).append(r["seed"])
-    order = sorted(groups, key=lambda k: (k[0], _PRESET_ORDER.index(k[1])
+    order = sorted(groups, key=lambda k: (k[4] != SCENARIO, k[4], k[5], k[0],
+                                          _PRESET_ORDER.index(k[1])
                                           if k[1] in _PRESET_ORDER else 9, k[2],
                                           MODES.index(k[3]) if k[3] in MODES else 9))
     head = ["outage (min)", "IMU", "calibration", "mode", "seeds", "layers",
@@ -253,7 +289,7 @@ def table(records: Iterable[dict[str, Any]], markdown: bool = False) -> str:
         f = summarize(fix[k])
         ref = f"{f['rms_err']:.2f} / {f['rms_bound']:.3g}" if f["layers"] else ""
         sd = "" if math.isnan(s["sd"]) else f" ± {s['sd']:.2f}"
-        rows.append([f"{k[0] / 60:g}", k[1], k[2], _MODE_WORD.get(k[3], k[3]),
+        rows.append([_case_label(k[0], k[4], k[5]), k[1], k[2], _MODE_WORD.get(k[3], k[3]),
                      ",".join(str(x) for x in sorted(seeds[k])), f"{s['layers']:.0f}",
                      f"{s['mean']:.2f}{sd}", f"{s['max']:.2f}", f"{s['sigma']:.2f}",
                      f"{100 * s['usable']:.0f} %", f"{100 * s['below1']:.0f} %",
@@ -279,6 +315,11 @@ def main() -> None:
     ap.add_argument("--presets", default="consumer,industrial,tactical")
     ap.add_argument("--calibrations", default="none,factory")
     ap.add_argument("--modes", default="fixed_lag,batch")
+    ap.add_argument("--scenario", default=SCENARIO,
+                    help=f"scenario whose trajectory and wind are flown (default {SCENARIO})")
+    ap.add_argument("--jam-start", type=float, default=JAM_START_S,
+                    help=f"start of the full jamming, s after release (default "
+                         f"{JAM_START_S:g}); the flight ends {AFTER_S:g} s after the outage"),
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     ap.add_argument("--out", type=Path, default=Path("gnss_outage.jsonl"),
                     help="per-flight records, appended as they finish (JSON lines)")
@@ -293,9 +334,10 @@ def main() -> None:
         if bad:
             ap.error(f"unknown mode(s) {', '.join(bad)}; known: {', '.join(MODES)}")
         # seed-major order: an interrupted run leaves whole seeds of every case
-        todo = [(o, p, c, s, modes) for s in _csv(a.seeds, int)
+        todo = [(o, p, c, s, modes, a.scenario, a.jam_start) for s in _csv(a.seeds, int)
                 for o in _csv(a.outages, float) for p in _csv(a.presets)
-                for c in _csv(a.calibrations) if _key(o, p, c, s) not in done]
+                for c in _csv(a.calibrations)
+                if _key(o, p, c, s, a.scenario, a.jam_start) not in done]
         print(f"{len(todo)} flights to run ({len(done)} already in {a.out})", flush=True)
         ctx = mp.get_context("fork")
         with ctx.Pool(max(1, a.jobs)) if a.jobs > 1 else _Serial() as pool, \
@@ -303,7 +345,7 @@ def main() -> None:
             for r in pool.imap_unordered(_work, todo):
                 fh.write(json.dumps(r) + "\n")
                 fh.flush()
-                k = _key(r["outage_s"], r["preset"], r["calibration"], r["seed"])
+                k = _rkey(r)
                 done[k] = r
                 if "error" in r:
                     print(f"{k}: FAILED {r['error']}", flush=True)

@@ -10,11 +10,43 @@ and publishing the same layer winds, so every aided result has its baseline besi
     swing (period 11-16 s on a 30-60 m line) with a low-pass filter; Vaisala's standard
     filter acts at vertical scales below about 300 m at 5 m/s ascent [Faber2023], i.e. ~60 s.
     A 60 s boxcar has its first zero at a 60 s period and passes 6 % of a 14 s swing.
-    Sigma per axis: ``sqrt(s_vel^2 / N + s_res^2)`` with the reported velocity accuracy
-    ``s_vel``, the N fixes in the window and ``s_res`` = 0.15 m/s, the RS41's stated GNSS
-    wind uncertainty [RS41-WIND] (the residual swing and receiver errors the mean does not
-    average out). Fixes with ``fix_type "none"`` or ``suspect`` are not used; a window with
-    fewer than ``min_fixes`` fixes gives no wind: a jamming outage is a gap.
+    Fixes with ``fix_type "none"`` or ``suspect`` are not used; a window with fewer than
+    ``min_fixes`` fixes gives no wind: a jamming outage is a gap. Next to a gap (and at
+    launch) the window holds only the fixes on one side: fewer fixes, a shorter span
+    and a centre of mass away from the sample. Variance per axis (m^2/s^2) of a sample
+    at time ``t_c`` and height ``z_c`` from the ``N`` fixes ``i`` in its window::
+
+        var = sum_i s_vel,i^2 / N^2 + s_res^2 + var_swing + var_shear
+
+    * ``s_vel,i`` the reported velocity accuracies (independent between fixes);
+    * ``s_res`` = 0.15 m/s, the RS41's stated GNSS wind uncertainty [RS41-WIND] (what a
+      full window leaves of the swing and the receiver errors);
+    * ``var_swing`` = ``max(0, G(T_w) - G(window_s))``, the swing a window of span
+      ``T_w`` leaves beyond a full one. The swing velocity ``x'`` (per component variance
+      ``s^2 / 2``, ``s`` the swing speed rms) is taken as that of a randomly forced
+      pendulum (natural frequency ``omega0 = sqrt(g0 / L)``, damping ratio ``zeta``,
+      white forcing, so ``var(x) = var(x') / omega0^2``); a mean of ``x'`` over ``T`` is
+      ``(x(t + T) - x(t)) / T``, whose variance is::
+
+          G(T) = (s^2 / 2) 2 (1 - rho(T)) / (omega0 T)^2
+          rho(T) = exp(-zeta omega0 T) (cos(omega_d T) + zeta / sqrt(1 - zeta^2)
+                   sin(omega_d T)),   omega_d = omega0 sqrt(1 - zeta^2)
+
+      (``rho`` the oscillator's displacement autocorrelation; ``G(0) = s^2 / 2``, the
+      whole swing, and ``G ~ s^2 / (omega0 T)^2`` beyond a few periods, the layer
+      builder's swing term). ``T_w = (t_last - t_first) N / (N - 1)``, the time the fixes
+      cover. ``L``, ``s``, ``zeta`` are the layer configuration's
+      :class:`~inswind.estimators.layers.SondeAirModel` (30 m, 1.5 m/s, 0.05);
+    * ``var_shear = (shear_rms^2 + b^2) dz^2`` with ``dz = mean_i(z_i) - z_c``: the
+      window's fixes stand for the wind at their mean height, not at the sample's.
+      ``shear_rms`` is the sonde-air model's prior per component (0.015 s^-1, GRUAN), and
+      ``b = alpha |v| / max(z_c - z_launch, L)`` the power-law boundary-layer shear
+      [Stull88] below ``boundary_layer_m`` (``|v|`` the window's mean speed, both axes).
+
+    Simplifications: the ``N`` fixes' mean is taken as the continuous mean over
+    ``T_w`` (1 Hz fixes against an 11 s swing), the forcing's colour is ignored, and a
+    window with a hole (fixes on both sides of a short dropout) is treated as
+    contiguous; the shear is a per-component rms, not the day's.
 ``theodolite``
     Radio-theodolite winds [CIMO8] ch. 13: the sonde's position from the tracked azimuth
     and elevation and its pressure height, the wind from the slope of a least-squares line
@@ -50,11 +82,12 @@ from inswind.contract.telemetry import TelemetryFrame
 from inswind.estimators.base import FlightProfile, LayerWind
 from inswind.estimators.heights import FrameHeight
 from inswind.estimators.launch import LaunchConfig, LaunchDetector
-from inswind.estimators.layers import LayerBuilder, LayerConfig
+from inswind.estimators.layers import LayerBuilder, LayerConfig, SondeAirModel
 from inswind.models import atmosphere
 
 __all__ = ["BaselineConfig", "GnssLowpassEstimator", "TrackingWindEstimator",
-           "theodolite_horizontal_distance_m", "theodolite_radial_sigma_m"]
+           "swing_mean_variance", "theodolite_horizontal_distance_m",
+           "theodolite_radial_sigma_m"]
 
 _NS = 1_000_000_000
 R_EARTH_M = 6_371_000.0
@@ -222,11 +255,39 @@ class GnssLowpassEstimator(_BaselineBase):
                    np.full(2, g.sigma_vel_mps**2))
 
     def _estimate(self, c: _Pt, pts: list[_Pt]) -> tuple[np.ndarray, np.ndarray] | None:
-        if len(pts) < self.cfg.min_fixes:
+        n = len(pts)
+        if n < self.cfg.min_fixes:
             return None
         v = np.array([p.xy for p in pts])
-        var = np.array([p.var for p in pts]).sum(axis=0) / len(pts) ** 2
-        return v.mean(axis=0), var + self.cfg.residual_sigma_mps**2
+        mean = v.mean(axis=0)
+        var = np.array([p.var for p in pts]).sum(axis=0) / n**2
+        sa = self.cfg.layer.sonde_air or SondeAirModel()
+        span_s = (pts[-1].t_ns - pts[0].t_ns) / _NS * n / (n - 1)
+        swing = max(swing_mean_variance(sa, span_s)
+                    - swing_mean_variance(sa, self.cfg.window_s), 0.0)
+        dz = float(np.mean([p.z_m for p in pts])) - c.z_m
+        z0 = self._layers.z_launch_m if self._layers is not None else c.z_m
+        bl = 0.0
+        if sa.boundary_layer_m > 0.0 and c.z_m - z0 < sa.boundary_layer_m:
+            bl = sa.boundary_layer_exponent * float(np.hypot(*mean)) / max(
+                c.z_m - z0, sa.line_length_m)
+        shear = (sa.shear_rms_per_s**2 + bl**2) * dz * dz
+        return mean, var + self.cfg.residual_sigma_mps**2 + swing + shear
+
+
+def swing_mean_variance(model: SondeAirModel, span_s: float) -> float:
+    """Per-component variance (m^2/s^2) of the swing velocity averaged over ``span_s``:
+    ``G(T) = (s^2 / 2) 2 (1 - rho(T)) / (omega0 T)^2`` for a randomly forced damped
+    pendulum (module docstring, ``gnss_lowpass``); ``G(0) = s^2 / 2``."""
+    s2 = 0.5 * model.swing_speed_rms_mps**2
+    omega0 = math.sqrt(9.80665 / model.line_length_m)
+    x = omega0 * max(float(span_s), 0.0)
+    if x < 1e-3:
+        return s2
+    z = model.swing_damping_ratio
+    wd = math.sqrt(1.0 - z * z)
+    rho = math.exp(-z * x) * (math.cos(wd * x) + z / wd * math.sin(wd * x))
+    return s2 * min(2.0 * (1.0 - rho) / (x * x), 1.0)
 
 
 class TrackingWindEstimator(_BaselineBase):

@@ -71,6 +71,9 @@ __all__ = [
     "LiveGuardConfig",
     "SondeAirModel",
     "sonde_air_variance",
+    "boundary_layer_offset_mps",
+    "launch_lag_integral_s",
+    "launch_transient_variance",
     "wind_speed_direction",
     "speed_direction_sigmas",
     "quality_from_sigmas",
@@ -136,9 +139,63 @@ class SondeAirModel:
     errors as independent, which removes too much when they are positively correlated
     (the factor graph's are); the floor at 0 pushes the other way.
 
+    Boundary layer (``boundary_layer_m`` > 0): near the ground friction slows the wind,
+    and the wind speed follows the power law ``|W|(z) ~ z^alpha`` up to the top of the
+    surface boundary layer [Stull88] (sec. 9.7.5), so the shear along the wind is
+    systematic, ``d|W|/dz = alpha |W| / z``, not a random draw of rms
+    ``shear_rms_per_s``: at ``z`` = 150 m above the launch in a 25 m/s layer wind it is
+    0.033 s^-1, twice the random prior. A layer whose mid height ``z_mid`` (above the
+    launch) lies inside the boundary layer gets the offset along the wind direction
+    ``W_hat``::
+
+        b_bl = (L - tau(w) w) alpha |W| / max(z_mid, L)        (m/s, along W_hat)
+
+    with ``|W|`` the layer's own mean wind speed (the sonde's speed over the layer; the
+    sonde is carried at the balloon's faster wind ``L`` above it, so this is the
+    direction of its error). ``alpha`` = 0.2 (neutral to slightly stable profile over
+    land; 1/7 over open flat terrain, up to ~0.4 in a stable night-time layer) and a
+    depth of 1000 m are assumptions of the right order, not a measurement of the day.
+
+    Launch transient (``launch_transient``): the sonde is released at rest into the wind.
+    The balloon accelerates to the air with its drag response time ``tau``; the launcher
+    letting go over ``release_s`` delays it by ``release_s / 2`` on average (a symmetric
+    release ramp), so the balloon's velocity deficit ``W - v_b`` integrates to
+    ``|W| D(t)`` with the step-equivalent deficit (step at ``release_s / 2``, the same
+    integral as any symmetric ramp into a first-order lag)::
+
+        D(t) = min(t, h) + tau (1 - exp(-(t - h) / tau))  [t > h],   h = release_s / 2
+
+    and the layer of samples ``t_a..t_b`` after release (``T = t_b - t_a``) carries the
+    mean lag ``b_lag = |W| (D(t_b) - D(t_a)) / T`` (m/s, against ``W_hat``). The pivot's
+    near-impulsive acceleration (``h + tau`` ~3 s against a swing period of 11 s) leaves
+    the sonde behind the balloon and swinging about it, amplitude at most
+    ``A = min(|W| / omega0, L)`` (the response of a pendulum to a pivot velocity step,
+    bounded by the line), decaying as ``exp(-zeta omega0 t)`` (``zeta`` the swing's damping
+    ratio). The layer mean of the swing velocity is the change of the sonde's offset
+    from the balloon over the layer divided by ``T``; with the swing's phase at either
+    end unknown (the release time is estimated, the ramp's shape is unknown) its variance
+    is taken as::
+
+        var_swing = A^2 (exp(-2 zeta omega0 t_a) + exp(-2 zeta omega0 t_b)) / (2 T^2)
+
+    Both act along the wind. The release time is estimated from the builder's first
+    sample: ``t_release = t_first - max(z_first - z_launch, 0) / drag_ref_ascent_mps``
+    (the estimators feed samples from their launch detection on; the first sample's
+    height above the launch, climbed at the nominal ascent rate, dates the release).
+    For a 300 m layer flown from 4 s to 64 s after release in a 25 m/s wind this is
+    0.08 m/s of lag and a swing sigma of 0.33 m/s; the next 60 s layer keeps 0.06 m/s of
+    swing, the third 0.01 m/s.
+
+    Together the layer covariance gets ``var I + (b_bl^2 + b_lag^2 + var_swing) W_hat
+    W_hat^T``: each bias, whose size is known only to its order, counted as a 1-sigma
+    error along the wind.
+
     Stated simplifications: the shear estimate is a running rms over a few km, not each
     layer's own; the line is taken straight below the balloon; ``L`` and ``s`` belong to
-    the sounding system and must be set for it.
+    the sounding system and must be set for it; the boundary layer has no directional
+    veer (Ekman turning) and a fixed exponent; the launch transient uses the layer-mean
+    wind for the surface wind the balloon is released into (larger: conservative) and a
+    pendulum amplitude bound, not the nonlinear large-angle swing.
     """
 
     # the sounding system's defaults are the flight model's (one source for both)
@@ -149,14 +206,22 @@ class SondeAirModel:
     swing_speed_rms_mps: float = FlightConfig.pendulum_speed_rms_mps
     shear_window_layers: int = 10
     shear_prior_layers: float = 2.0
+    swing_damping_ratio: float = FlightConfig.pendulum_damping_ratio
+    boundary_layer_m: float = 1000.0
+    boundary_layer_exponent: float = 0.2
+    launch_transient: bool = True
+    release_s: float = FlightConfig.release_s
 
     def __post_init__(self) -> None:
         if not (self.line_length_m > 0.0 and self.drag_tau_s >= 0.0
                 and self.drag_ref_ascent_mps > 0.0
                 and self.shear_rms_per_s >= 0.0 and self.swing_speed_rms_mps >= 0.0
-                and self.shear_window_layers >= 0 and self.shear_prior_layers > 0.0):
+                and self.shear_window_layers >= 0 and self.shear_prior_layers > 0.0
+                and 0.0 <= self.swing_damping_ratio < 1.0 and self.boundary_layer_m >= 0.0
+                and self.boundary_layer_exponent >= 0.0 and self.release_s >= 0.0):
             raise ValueError("SondeAirModel: need line_length_m > 0, "
-                             "shear_prior_layers > 0 and the rest >= 0")
+                             "shear_prior_layers > 0, swing_damping_ratio < 1 "
+                             "and the rest >= 0")
 
 
 class _ShearTracker:
@@ -204,6 +269,63 @@ def sonde_air_variance(model: SondeAirModel, ascent_mps: float, duration_s: floa
     omega = math.sqrt(9.80665 / model.line_length_m)
     swing_var = 0.5 * model.swing_speed_rms_mps**2 * min(1.0, 2.0 / (omega * T) ** 2)
     return offset * offset + swing_var
+
+
+def _drag_tau_s(model: SondeAirModel, ascent_mps: float) -> float:
+    """``tau(w) = drag_tau_s w / drag_ref_ascent_mps`` (s), :class:`SondeAirModel`."""
+    return model.drag_tau_s * abs(float(ascent_mps)) / model.drag_ref_ascent_mps
+
+
+def boundary_layer_offset_mps(model: SondeAirModel, speed_mps: float, ascent_mps: float,
+                              z_mid_agl_m: float) -> float:
+    """Sonde-minus-air offset along the wind in the surface boundary layer (m/s).
+
+    ``(L - tau(w) w) alpha |W| / max(z_mid, L)`` for ``0 <= z_mid < boundary_layer_m``
+    (``z_mid`` the layer's mid height above the launch, m), else 0
+    (:class:`SondeAirModel`, power-law profile [Stull88]).
+    """
+    z = float(z_mid_agl_m)
+    if not (model.boundary_layer_m > 0.0 and z < model.boundary_layer_m
+            and math.isfinite(speed_mps)):
+        return 0.0
+    w = abs(float(ascent_mps))
+    lever = max(model.line_length_m - _drag_tau_s(model, w) * w, 0.0)
+    return lever * model.boundary_layer_exponent * abs(float(speed_mps)) / max(
+        z, model.line_length_m)
+
+
+def launch_lag_integral_s(t_s: float, release_s: float, tau_s: float) -> float:
+    """``D(t)`` (s): the balloon's velocity deficit after release, integrated and divided
+    by the wind speed, for a release ramp of ``release_s`` into a first-order drag lag
+    ``tau_s`` (step-equivalent at ``release_s / 2``, :class:`SondeAirModel`)."""
+    t = max(float(t_s), 0.0)
+    h = 0.5 * float(release_s)
+    if t <= h:
+        return t
+    if tau_s <= 0.0:
+        return h
+    return h + tau_s * (1.0 - math.exp(-(t - h) / tau_s))
+
+
+def launch_transient_variance(model: SondeAirModel, speed_mps: float, ascent_mps: float,
+                              t_start_s: float, t_end_s: float) -> float:
+    """Variance (m^2/s^2) along the wind of a layer's mean sonde velocity from the launch
+    transient: ``b_lag^2 + var_swing`` (:class:`SondeAirModel`) for samples from
+    ``t_start_s`` to ``t_end_s`` after release and the layer's mean wind speed."""
+    if not model.launch_transient or not math.isfinite(speed_mps):
+        return 0.0
+    ta, tb = max(float(t_start_s), 0.0), max(float(t_end_s), 0.0)
+    T = max(tb - ta, 1.0)
+    W = abs(float(speed_mps))
+    w = abs(float(ascent_mps)) if ascent_mps > 0.0 else model.drag_ref_ascent_mps
+    tau = _drag_tau_s(model, w)
+    lag = W * (launch_lag_integral_s(tb, model.release_s, tau)
+               - launch_lag_integral_s(ta, model.release_s, tau)) / T
+    omega0 = math.sqrt(9.80665 / model.line_length_m)
+    k = model.swing_damping_ratio * omega0
+    A = min(W / omega0, model.line_length_m)
+    swing = A * A * (math.exp(-2.0 * k * ta) + math.exp(-2.0 * k * tb)) / (2.0 * T * T)
+    return lag * lag + swing
 
 
 @dataclass(frozen=True)
@@ -464,6 +586,7 @@ class LayerBuilder:
         self._levels: list[LayerWind] = []
         self._shear = (None if config.sonde_air is None
                        else _ShearTracker(config.sonde_air, config.good_sigma_mps))
+        self._t_release_ns: int | None = None  # estimated from the first sample
         # height layers
         self._k_open = 0
         self._acc = _Acc()
@@ -532,6 +655,9 @@ class LayerBuilder:
             return []
         cov = None if cov_uv is None else np.asarray(cov_uv, dtype=np.float64).reshape(2, 2)
         s = _Sample(int(t_ns), z, p, float(u_mps), float(v_mps), cov)
+        if self._t_release_ns is None and self._cfg.sonde_air is not None:
+            climb_s = max(z - self._z0, 0.0) / self._cfg.sonde_air.drag_ref_ascent_mps
+            self._t_release_ns = s.t_ns - int(round(climb_s * 1e9))
         out: list[LayerWind] = []
         out += self._add_height(s)
         out += self._add_levels(s)
@@ -651,6 +777,22 @@ class LayerBuilder:
         return lw
 
     # -- message -------------------------------------------------------------------------
+    def _along_wind_variance(self, sa: SondeAirModel, u: float, v: float, w: float,
+                             acc: _Acc) -> np.ndarray:
+        """Boundary-layer offset and launch transient, ``(b_bl^2 + b_lag^2 + var_swing)
+        W_hat W_hat^T`` (:class:`SondeAirModel`)."""
+        speed = math.hypot(u, v)
+        if not (math.isfinite(speed) and speed > 0.0):
+            return np.zeros((2, 2))
+        z_mid = 0.5 * (acc.z_min_m + acc.z_max_m) - self._z0
+        var = boundary_layer_offset_mps(sa, speed, w, z_mid) ** 2
+        if self._t_release_ns is not None:
+            var += launch_transient_variance(
+                sa, speed, w, (acc.t_first_ns - self._t_release_ns) / 1e9,
+                (acc.t_last_ns - self._t_release_ns) / 1e9)
+        e = np.array([u, v]) / speed
+        return var * np.outer(e, e)
+
     def _make(
         self,
         kind: LayerKind,
@@ -681,6 +823,7 @@ class LayerBuilder:
             w = (acc.z_max_m - acc.z_min_m) / T if T > 0.0 and acc.z_max_m >= acc.z_min_m \
                 else 0.0
             P = P + sonde_air_variance(sa, w, T, self._shear.rms_per_s) * np.eye(2)
+            P = P + self._along_wind_variance(sa, u, v, w, acc)
         limit = self._cfg.implausible_speed_mps
         if P is not None and limit is not None and speed > limit:
             P = P + speed * speed * np.eye(2)  # diverged: see LayerConfig

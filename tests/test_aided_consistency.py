@@ -21,19 +21,19 @@ flight, neighbouring layers' errors share the INS drift and the wind's shear),
 What is tested, and what is not (measured, ``docs/aided.md``, "Consistency of the aided
 uncertainty"):
 
-* the first layer after release is left out of the pooled statistics: the sonde starts
-  at rest and lags the air by 0.9-1.2 m/s over its first 300 m, a sonde-minus-air term the
-  layer sigma does not carry (NEES 6-11 on every flight;
-  ``test_launch_layer_is_overconfident`` pins that it is still so);
-* the GNSS-only baseline's layers at the edges of the outage are overconfident (its
-  window cut by the gap leaves the swing in; ``test_gnss_lowpass_is_overconfident_at_
-  the_outage_edges`` pins it), so its jam case is not in the pooled test;
-* the other layers are tested for overconfidence (upper chi-square bound, lower binomial
-  bound of the coverage) and for a coverage above the binomial upper bound; the lower
-  chi-square bound is not asserted: with GNSS the layer sigma is dominated by the
-  sonde-minus-air model (``estimators/layers.py``), whose shear prior (0.015 s^-1, the
-  GRUAN RS41 rms) is about twice the simulated wind field's 300 m shear, so the sigma is
-  conservative (pooled mean NEES 1.1-1.4 against 2) and that bound fails.
+* the first layer after release, on its own: the sonde is carried at the balloon's wind
+  a line length above it in the boundary layer's strong shear and swings after the
+  release; the layer builder's along-wind terms (``estimators/layers.py``,
+  :class:`~inswind.estimators.layers.SondeAirModel`) carry both;
+* the GNSS-only baseline's layers at the edges of the outage, on their own: its windows
+  cut by the gap hold fewer fixes centred away from the sample, which its sigma carries
+  (``estimators/baselines.py``);
+* every layer after the first is tested for overconfidence (upper chi-square bound,
+  lower binomial bound of the coverage) and for a coverage above the binomial upper
+  bound; the lower chi-square bound is not asserted: with GNSS the layer sigma is
+  dominated by the sonde-minus-air model, whose shear prior (0.015 s^-1, the GRUAN RS41
+  rms) is about twice the simulated wind field's 300 m shear, so the sigma is
+  conservative (pooled mean NEES 0.5-1.4 against 2) and that bound fails.
 """
 
 from __future__ import annotations
@@ -129,7 +129,7 @@ def _mean_and_cover(nees: np.ndarray) -> tuple[float, float]:
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize(("estimator", "case"), [
-    ("fgo", "gnss"), ("fgo", "jam"), ("gnss_lowpass", "gnss")])
+    ("fgo", "gnss"), ("fgo", "jam"), ("gnss_lowpass", "gnss"), ("gnss_lowpass", "jam")])
 def test_layer_wind_sigma_is_not_overconfident(case: str, estimator: str) -> None:
     """Pooled mean NEES under the chi-square upper bound; 95 % ellipse coverage inside
     the binomial interval."""
@@ -161,29 +161,31 @@ def test_outage_layers_bridged_by_the_ins_are_not_overconfident() -> None:
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_gnss_lowpass_is_overconfident_at_the_outage_edges() -> None:
-    """The GNSS-only baseline's layers next to the outage average a window cut by the gap
-    (only the fixes on one side of it): the swing is not averaged out, and its sigma
-    (the fixes' noise plus the 0.15 m/s residual of a full window) does not say so
-    (outage-layer mean NEES 21, documented in docs/aided.md). Pinned
-    so that a baseline whose sigma carries the short window makes this test fail and
-    the jam case join ``test_layer_wind_sigma_is_not_overconfident``."""
+def test_gnss_lowpass_outage_edges_are_not_overconfident() -> None:
+    """The GNSS-only baseline's layers next to the outage average windows cut by the gap
+    (fewer fixes, a shorter span, centred away from the sample): their sigma carries the
+    fixes actually in the window, the swing the short span leaves and the wind's change
+    to the fixes' mean height; tested on their own."""
     p = _monte_carlo("jam")["gnss_lowpass"]
-    edge, rest = p.nees[p.outage], p.nees[~p.outage]
-    assert len(edge) >= len(SEEDS)
-    assert float(np.mean(edge)) > _bounds(len(edge))[1]
-    # its layers away from the gap are not overconfident: the excess is at the edges
-    assert float(np.mean(rest)) <= _bounds(len(rest))[1]
+    edge = p.nees[p.outage]
+    n = len(edge)
+    assert n >= len(SEEDS)
+    _, hi, clo, chi = _bounds(n)
+    mean, cover = _mean_and_cover(edge)
+    assert mean <= hi, f"edge layers: mean NEES {mean:.2f} > {hi:.2f} (N={n})"
+    assert clo <= cover <= chi, f"edge layers: coverage {cover:.3f} (N={n})"
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_launch_layer_is_overconfident() -> None:
-    """The first layer's sigma lacks the sonde's launch lag behind the air: its NEES
-    is above the chi-square upper bound for the number of flights (documented in
-    docs/aided.md; when the layer sigma carries that term, this test fails and the
-    launch layer joins the pooled tests)."""
-    nees = _monte_carlo("gnss")["fgo"].launch_nees
+@pytest.mark.parametrize("estimator", ["fgo", "gnss_lowpass"])
+def test_launch_layer_is_not_overconfident(estimator: str) -> None:
+    """The first layer after release, one per flight (the ``gnss`` case; the ``jam``
+    case flies the same trajectories): mean NEES under the chi-square upper bound for
+    the number of flights, coverage of the 95 % ellipse not below the binomial bound."""
+    nees = _monte_carlo("gnss")[estimator].launch_nees
     assert len(nees) == len(SEEDS)
-    _, hi, _, _ = _bounds(len(nees))
-    assert float(np.mean(nees)) > hi
+    _, hi, clo, chi = _bounds(len(nees))
+    mean, cover = _mean_and_cover(nees)
+    assert mean <= hi, f"{estimator} first layer: mean NEES {mean:.2f} > {hi:.2f}"
+    assert clo <= cover <= chi, f"{estimator} first layer: coverage {cover:.3f}"

@@ -136,3 +136,67 @@ def test_theodolite_winds_blow_up_at_low_elevation_as_stated() -> None:
     assert rms(s_lo) > rms(s_hi)
     e_radar, _ = _noise_part("radar", 30.0, 3)
     assert rms(e_radar) < 0.5 * rms(e_lo)
+
+
+def test_swing_mean_variance_is_the_pendulum_velocity_autocorrelation_integral() -> None:
+    """``G(T)`` (closed form via the swing's displacement) against the direct double
+    integral ``(2 / T) int_0^T (1 - tau / T) R_v(tau) dtau`` of the velocity
+    autocorrelation of a white-forced damped oscillator, ``R_v = (s^2 / 2)
+    exp(-zeta omega0 tau) (cos(omega_d tau) - zeta / sqrt(1 - zeta^2) sin(omega_d tau))``
+    (the oscillator's stationary response, derived independently), for 30 m, 1.5 m/s,
+    zeta 0.05; ``G(0) = s^2 / 2``, and beyond a few periods the layer builder's
+    ``s^2 / (omega0 T)^2``."""
+    from inswind.estimators.baselines import swing_mean_variance
+    from inswind.estimators.layers import SondeAirModel
+
+    m = SondeAirModel(line_length_m=30.0, swing_speed_rms_mps=1.5, swing_damping_ratio=0.05)
+    w0 = math.sqrt(9.80665 / 30.0)
+    z = 0.05
+    wd = w0 * math.sqrt(1 - z * z)
+    for T in (3.0, 5.5, 11.0, 20.0, 60.0):
+        tau = np.linspace(0.0, T, 200_001)
+        rv = 1.125 * np.exp(-z * w0 * tau) * (np.cos(wd * tau)
+                                              - z / math.sqrt(1 - z * z) * np.sin(wd * tau))
+        f = (1.0 - tau / T) * rv
+        direct = 2.0 / T * float(np.sum(0.5 * (f[1:] + f[:-1])) * (tau[1] - tau[0]))
+        assert swing_mean_variance(m, T) == pytest.approx(direct, rel=1e-4, abs=1e-7)
+    assert swing_mean_variance(m, 0.0) == pytest.approx(1.125)
+    assert swing_mean_variance(m, 600.0) == pytest.approx(1.5**2 / (w0 * 600.0) ** 2,
+                                                          rel=0.01)
+
+
+def _lowpass_points(t_s: np.ndarray, z_m: np.ndarray, s_vel: float):  # type: ignore[no-untyped-def]
+    from inswind.estimators.baselines import _Pt
+
+    return [_Pt(int(round(t * 1e9)), float(z), 50000.0, np.array([-20.0, 0.0]),
+                np.full(2, s_vel**2)) for t, z in zip(t_s, z_m, strict=True)]
+
+
+def test_gnss_lowpass_sigma_of_a_full_and_a_one_sided_window() -> None:
+    """A full centred 60 s window (61 fixes, 0.1 m/s each, 5 m/s ascent, 3 km above the
+    launch): ``0.1^2 / 61 + 0.15^2`` exactly (no excess swing, the fixes centred on the
+    sample). A window cut by an outage to the 21 fixes 10-30 s after the sample: their
+    noise ``0.01 / 21``, the swing a 21 s span leaves beyond a 60 s one, and the wind
+    change between the sample's height and the fixes' mean height, 100 m higher, at the
+    sonde-air model's shear rms (0.015 s^-1) above the boundary layer."""
+    from inswind.estimators.baselines import GnssLowpassEstimator, _Pt, swing_mean_variance
+    from inswind.estimators.layers import LayerBuilder
+
+    est = GnssLowpassEstimator()
+    est._layers = LayerBuilder(est.name, est.cfg.layer, 0.0)  # launched from z = 0
+    sa = est.cfg.layer.sonde_air
+    assert sa is not None
+    z_c = 3000.0
+    c = _Pt(0, z_c, 50000.0)
+    t = np.arange(-30.0, 31.0)
+    mean, var = est._estimate(c, _lowpass_points(t, z_c + 5.0 * t, 0.1))
+    assert mean == pytest.approx([-20.0, 0.0])
+    assert var == pytest.approx(np.full(2, 0.01 / 61 + 0.15**2), rel=1e-9)
+    t = np.arange(10.0, 31.0)
+    _, var = est._estimate(c, _lowpass_points(t, z_c + 5.0 * t, 0.1))
+    swing = swing_mean_variance(sa, 21.0) - swing_mean_variance(sa, 60.0)
+    assert swing > 0.0
+    expect = 0.01 / 21 + 0.15**2 + swing + (0.015 * 100.0) ** 2
+    assert var == pytest.approx(np.full(2, expect), rel=1e-9)
+    # the shortened window's sigma is several times the full window's
+    assert math.sqrt(var[0]) > 5.0 * math.sqrt(0.01 / 61 + 0.15**2)

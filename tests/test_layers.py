@@ -267,7 +267,8 @@ def test_sonde_air_term_closed_form() -> None:
     from inswind.estimators.layers import SondeAirModel, sonde_air_variance
 
     m = SondeAirModel(line_length_m=30.0, drag_tau_s=1.3, shear_rms_per_s=0.015,
-                      swing_speed_rms_mps=1.5)
+                      swing_speed_rms_mps=1.5, launch_transient=False,
+                      boundary_layer_m=0.0)  # the along-wind terms: tests further down
     offset = (30.0 - 1.3 * 5.0) * 0.015  # 0.3525 m/s
     swing = 1.5 / (math.sqrt(9.80665 / 30.0) * 60.0)  # 0.0437 m/s
     var = sonde_air_variance(m, 5.0, 60.0)
@@ -342,7 +343,7 @@ def test_sonde_air_shear_adapts_to_well_measured_layers() -> None:
     flight with 2 m/s layer sigmas (an INS-only flight) keeps the prior."""
     from inswind.estimators.layers import SondeAirModel, sonde_air_variance
 
-    m = SondeAirModel()
+    m = SondeAirModel(launch_transient=False, boundary_layer_m=0.0)  # isotropic part only
     s = 0.004
 
     def fly(sigma: float) -> list:
@@ -382,3 +383,112 @@ def test_sonde_air_shear_ignores_a_non_finite_layer() -> None:
     assert len(heights) == 5 and math.isnan(heights[1].u_mps)
     for lw in heights[2:]:
         assert math.isfinite(lw.sigma_u_mps) and lw.sigma_u_mps < 1.0
+
+
+def test_launch_lag_integral_is_the_ramp_into_a_first_order_lag() -> None:
+    """``D(t)``: the step-equivalent deficit integral equals, beyond the ramp, the
+    integral of ``1 - v`` for the smootherstep ramp ``r`` (3 s) into ``v' = (r - v) /
+    tau`` (tau = 1.3 s), integrated here by explicit Euler at 1 ms: ``release_s / 2 +
+    tau`` after the transient, and partial integrals agree once past the ramp."""
+    from inswind.estimators.layers import launch_lag_integral_s
+
+    R, tau, dt = 3.0, 1.3, 1e-3
+    t = np.arange(0.0, 60.0, dt)
+    s = np.clip(t / R, 0.0, 1.0)
+    r = 6 * s**5 - 15 * s**4 + 10 * s**3
+    v = np.zeros_like(t)
+    for i in range(1, t.size):
+        v[i] = v[i - 1] + dt * (r[i - 1] - v[i - 1]) / tau
+    cum = np.cumsum(1.0 - v) * dt
+    assert cum[-1] == pytest.approx(R / 2 + tau, rel=2e-3)
+    assert launch_lag_integral_s(60.0, R, tau) == pytest.approx(R / 2 + tau, rel=1e-9)
+    for t_s in (6.0, 10.0):
+        assert launch_lag_integral_s(t_s, R, tau) == pytest.approx(
+            cum[int(round(t_s / dt)) - 1], abs=0.02)
+    assert launch_lag_integral_s(1.0, R, tau) == 1.0  # before the step: all deficit
+    assert launch_lag_integral_s(-5.0, R, tau) == 0.0
+
+
+def test_launch_transient_variance_closed_form() -> None:
+    """25 m/s, 5 m/s ascent, samples 4-64 s after release, L = 30 m, zeta = 0.05,
+    tau = 1.3 s, release 3 s: lag ``25 (D(64) - D(4)) / 60`` with ``D(4) = 1.5 + 1.3 (1 -
+    e^(-2.5 / 1.3))``, ``D(64) = 2.8`` (to 1e-20); swing amplitude ``min(25 / omega0, 30)
+    = 30 m`` (``omega0 = sqrt(9.80665 / 30)``, 43.7 m > 30 m), decaying at ``zeta
+    omega0``."""
+    from inswind.estimators.layers import SondeAirModel, launch_transient_variance
+
+    m = SondeAirModel(line_length_m=30.0, drag_tau_s=1.3, drag_ref_ascent_mps=5.0,
+                      swing_damping_ratio=0.05, release_s=3.0)
+    w0 = math.sqrt(9.80665 / 30.0)
+    lag = 25.0 * (2.8 - (1.5 + 1.3 * (1.0 - math.exp(-2.5 / 1.3)))) / 60.0
+    k = 0.05 * w0
+    swing = 900.0 * (math.exp(-2 * k * 4.0) + math.exp(-2 * k * 64.0)) / (2 * 60.0**2)
+    assert launch_transient_variance(m, 25.0, 5.0, 4.0, 64.0) == pytest.approx(
+        lag**2 + swing, rel=1e-9)
+    assert math.sqrt(lag**2 + swing) == pytest.approx(0.33, abs=0.005)  # the docstring's
+    # a weak wind: the amplitude is the pendulum's response, 3 m/s / omega0 = 5.2 m
+    weak = launch_transient_variance(m, 3.0, 5.0, 4.0, 64.0)
+    a = 3.0 / w0
+    lag3 = lag * 3.0 / 25.0
+    assert weak == pytest.approx(lag3**2 + a * a * (math.exp(-2 * k * 4.0)
+                                                   + math.exp(-2 * k * 64.0)) / 7200.0)
+    # it dies out: a layer 10 minutes after release keeps < 1 mm/s
+    assert math.sqrt(launch_transient_variance(m, 25.0, 5.0, 600.0, 660.0)) < 1e-3
+    from dataclasses import replace as _r
+    assert launch_transient_variance(_r(m, launch_transient=False), 25.0, 5.0, 4.0,
+                                     64.0) == 0.0
+
+
+def test_boundary_layer_offset_matches_a_power_law_profile() -> None:
+    """``(L - tau w) alpha |W| / z`` against the exact layer mean of ``W(z + l) - W(z)``
+    (``l = L - tau w`` = 23.5 m) for the power law ``W = 10 (z / 10)^0.2`` m/s [Stull88],
+    layer 300-600 m (mid 450 m): within 2 %; zero above the boundary layer."""
+    from inswind.estimators.layers import SondeAirModel, boundary_layer_offset_mps
+
+    m = SondeAirModel(line_length_m=30.0, drag_tau_s=1.3, drag_ref_ascent_mps=5.0,
+                      boundary_layer_m=1000.0, boundary_layer_exponent=0.2)
+
+    def W(z: np.ndarray) -> np.ndarray:
+        return 10.0 * (z / 10.0) ** 0.2
+
+    z = np.linspace(300.0, 600.0, 3001)
+    exact = float(np.mean(W(z + 23.5) - W(z)))
+    speed = float(np.mean(W(z)))
+    got = boundary_layer_offset_mps(m, speed, 5.0, 450.0)
+    assert got == pytest.approx(23.5 * 0.2 * speed / 450.0, rel=1e-12)
+    assert got == pytest.approx(exact, rel=0.02)
+    assert boundary_layer_offset_mps(m, speed, 5.0, 1200.0) == 0.0
+    # below the line length the height is floored at L (the balloon is L above)
+    assert boundary_layer_offset_mps(m, 10.0, 5.0, 5.0) == pytest.approx(
+        23.5 * 0.2 * 10.0 / 30.0)
+
+
+def test_layer_builder_adds_the_along_wind_terms_near_the_launch_only() -> None:
+    """A flight released at t = 0 from z = 0 (1 Hz, 5 m/s) in a constant 20 m/s wind
+    towards the west: the first layer's sigma_u carries the boundary-layer offset and
+    the launch transient (along the wind), its sigma_v only the isotropic sonde-air
+    term; a layer above the boundary layer, minutes after release, only the latter."""
+    from inswind.estimators.layers import (
+        SondeAirModel,
+        boundary_layer_offset_mps,
+        launch_transient_variance,
+        sonde_air_variance,
+    )
+
+    m = SondeAirModel()
+    b = LayerBuilder("x", LayerConfig(thickness_m=300.0, sonde_air=m), 0.0)
+    out = []
+    for i in range(8 * 60 + 1):
+        z = 5.0 * i
+        out += b.add(t_ns=i * NS, z_m=z, p_pa=100000.0 * math.exp(-z / 8000.0),
+                     u_mps=-20.0, v_mps=0.0, cov_uv=np.zeros((2, 2)))
+    lay = [x for x in out if x.kind == "height"]
+    first, high = lay[0], lay[5]
+    iso0 = sonde_air_variance(m, 5.0, 59.0)
+    along = (boundary_layer_offset_mps(m, 20.0, 5.0, 147.5) ** 2
+             + launch_transient_variance(m, 20.0, 5.0, 0.0, 59.0))
+    assert first.sigma_v_mps == pytest.approx(math.sqrt(iso0), rel=1e-9)
+    assert first.sigma_u_mps == pytest.approx(math.sqrt(iso0 + along), rel=1e-9)
+    assert first.sigma_u_mps > 2.0 * first.sigma_v_mps
+    assert high.z_bottom_m >= 1500.0
+    assert high.sigma_u_mps == pytest.approx(high.sigma_v_mps, rel=1e-6)
