@@ -43,6 +43,13 @@ and publishing the same layer winds, so every aided result has its baseline besi
       ``b = alpha |v| / max(z_c - z_launch, L)`` the power-law boundary-layer shear
       [Stull88] below ``boundary_layer_m`` (``|v|`` the window's mean speed, both axes).
 
+    Layer covariance: the samples' errors are strongly correlated (neighbouring windows
+    share most fixes), so a layer mean does not average them down; per component the
+    layer gets ``(mean_k sigma_k)^2`` over its samples ``k``, the largest variance a mean
+    of errors with these sigmas can have whatever their correlation (Cauchy-Schwarz,
+    ``var(mean e_k) <= (mean sigma_k)^2``), in place of the layer builder's default mean
+    of ``sigma_k^2`` (also a bound, looser where the sigmas differ, as next to a gap).
+
     Simplifications: the ``N`` fixes' mean is taken as the continuous mean over
     ``T_w`` (1 Hz fixes against an 11 s swing), the forcing's colour is ignored, and a
     window with a hole (fixes on both sides of a short dropout) is treated as
@@ -92,6 +99,8 @@ __all__ = ["BaselineConfig", "GnssLowpassEstimator", "TrackingWindEstimator",
 _NS = 1_000_000_000
 R_EARTH_M = 6_371_000.0
 RS41_GNSS_WIND_SIGMA_MPS = 0.15
+# Sample sigmas kept for the layer covariance (a sonde floating for hours at 1 Hz).
+_SIGMAS_MAX = 50_000
 
 
 @dataclass(frozen=True)
@@ -184,9 +193,8 @@ class _BaselineBase:
             if t_l is None:
                 return []
             self._launch_t_ns = t_l
-            self._layers = LayerBuilder(self.name, self.cfg.layer,
-                                        float(atmosphere.geometric_to_geopotential(
-                                            self._origin[2])) if self._origin else z)
+            self._layers = self._new_layers(float(atmosphere.geometric_to_geopotential(
+                self._origin[2])) if self._origin else z)
         pt = self._point(frame, z)
         self._win.append(pt)
         self._pending.append(pt)
@@ -232,6 +240,9 @@ class _BaselineBase:
                              layers=b.layers if b else [], levels=b.levels if b else [],
                              diagnostics=dict(self.diagnostics))
 
+    def _new_layers(self, z_launch_m: float) -> LayerBuilder:
+        return LayerBuilder(self.name, self.cfg.layer, z_launch_m)
+
     def _point(self, frame: TelemetryFrame, z: float) -> _Pt:
         raise NotImplementedError
 
@@ -246,6 +257,18 @@ class GnssLowpassEstimator(_BaselineBase):
 
     def __init__(self, config: BaselineConfig | None = None) -> None:
         super().__init__(config or BaselineConfig(window_s=60.0))
+        self._sigmas: deque[tuple[int, float, float]] = deque(maxlen=_SIGMAS_MAX)
+
+    def _new_layers(self, z_launch_m: float) -> LayerBuilder:
+        return LayerBuilder(self.name, self.cfg.layer, z_launch_m, self._layer_covariance)
+
+    def _layer_covariance(self, t0_ns: int, t1_ns: int) -> np.ndarray:
+        """``diag((mean_k sigma_u,k)^2, (mean_k sigma_v,k)^2)`` over the samples in
+        ``[t0_ns, t1_ns]`` (module docstring)."""
+        s = np.array([(a, b) for t, a, b in self._sigmas if t0_ns <= t <= t1_ns])
+        if s.size == 0:
+            return np.full((2, 2), np.nan)
+        return np.diag(s.mean(axis=0) ** 2)
 
     def _point(self, frame: TelemetryFrame, z: float) -> _Pt:
         g = frame.gnss
@@ -272,7 +295,9 @@ class GnssLowpassEstimator(_BaselineBase):
             bl = sa.boundary_layer_exponent * float(np.hypot(*mean)) / max(
                 c.z_m - z0, sa.line_length_m)
         shear = (sa.shear_rms_per_s**2 + bl**2) * dz * dz
-        return mean, var + self.cfg.residual_sigma_mps**2 + swing + shear
+        var = var + self.cfg.residual_sigma_mps**2 + swing + shear
+        self._sigmas.append((c.t_ns, float(math.sqrt(var[0])), float(math.sqrt(var[1]))))
+        return mean, var
 
 
 def swing_mean_variance(model: SondeAirModel, span_s: float) -> float:

@@ -200,3 +200,18 @@ def test_gnss_lowpass_sigma_of_a_full_and_a_one_sided_window() -> None:
     assert var == pytest.approx(np.full(2, expect), rel=1e-9)
     # the shortened window's sigma is several times the full window's
     assert math.sqrt(var[0]) > 5.0 * math.sqrt(0.01 / 61 + 0.15**2)
+
+
+def test_gnss_lowpass_layer_covariance_is_the_correlation_free_bound() -> None:
+    """Layer variance per component ``(mean sigma_k)^2``: for samples of sigma 0.2 and
+    1.0 m/s, 0.36, between the fully correlated mean's (the bound) and the builder's
+    default mean of squares (0.52); samples outside the layer's span do not count."""
+    from inswind.estimators.baselines import GnssLowpassEstimator
+
+    est = GnssLowpassEstimator()
+    for i, (a, b) in enumerate([(0.2, 0.3), (1.0, 0.3), (9.0, 9.0)]):
+        est._sigmas.append((i * 1_000_000_000, a, b))
+    P = est._layer_covariance(0, 1_000_000_000)
+    assert P == pytest.approx(np.diag([0.6**2, 0.3**2]))
+    assert 0.6**2 < (0.2**2 + 1.0**2) / 2
+    assert np.isnan(est._layer_covariance(5_000_000_000, 6_000_000_000)).all()
