@@ -6,7 +6,8 @@ Short ``gnss_clean`` flights (``--duration`` s after release, 120 s pre-launch, 
 NEES of the 2-D layer wind against the simulated air (2 dof, layers after the first)
 with its two-sided 99 % chi-square interval, the share inside the 95 % ellipse with its
 binomial 99 % interval, the same for the layers with part of the outage in them, and
-the mean NEES of the first layer after release; for ``fgo`` the layer builder's final
+the mean NEES of the first layer after release with its mean vector error and stated
+vector sigma ``hypot(sigma_u, sigma_v)``; for ``fgo`` the layer builder's final
 shear rms (the sonde-minus-air model's, ``estimators/layers.py``) beside the simulated
 air's rms 300 m layer-mean shear, the rms of layer-mean air minus sonde after the first
 layer and that difference in the first layer (truth, for the reading only).
@@ -41,7 +42,8 @@ def nees_of(prof, fl, shear=None):
                                      tab.true_v[0] - tab.sonde_v[0]))))
     out = no_fix_layers(layers, fl.frames)
     first = np.array([lw.index == 0 for lw in layers])
-    return tab.nees, out, first
+    return tab.nees, out, first, np.hypot(tab.err_u, tab.err_v), np.hypot(tab.sigma_u,
+                                                                          tab.sigma_v)
 
 
 def summary(nees: np.ndarray) -> str:
@@ -91,14 +93,17 @@ def main() -> None:
           f"(m/s) {', '.join(f'{x[1]:.2f}' for x in true_shear)}; first layer "
           f"|air - sonde| (m/s) {', '.join(f'{x[2]:.2f}' for x in true_shear)}")
     for n, runs in acc.items():
-        nees = np.concatenate([x[~f] for x, _, f in runs])
-        out = np.concatenate([o[~f] for _, o, f in runs])
-        launch = np.concatenate([x[f] for x, _, f in runs])
+        nees = np.concatenate([x[~f] for x, _, f, _, _ in runs])
+        out = np.concatenate([o[~f] for _, o, f, _, _ in runs])
+        launch = np.concatenate([x[f] for x, _, f, _, _ in runs])
+        err0 = np.concatenate([e[f] for _, _, f, e, _ in runs])
+        sig0 = np.concatenate([s[f] for _, _, f, _, s in runs])
         print(f"  {n:14s} layers after the first: {summary(nees)}")
         if out.any():
             print(f"  {n:14s} outage layers:          {summary(nees[out])}")
         print(f"  {n:14s} first layer: mean NEES {np.nanmean(launch):.2f} "
-              f"({', '.join(f'{x:.1f}' for x in launch)})")
+              f"({', '.join(f'{x:.1f}' for x in launch)}), vector error "
+              f"{np.nanmean(err0):.2f} m/s, stated vector sigma {np.nanmean(sig0):.2f} m/s")
 
 
 if __name__ == "__main__":

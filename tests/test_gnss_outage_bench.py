@@ -62,3 +62,24 @@ def test_no_fix_intervals_run_from_first_bad_frame_to_next_good_one_after_releas
     assert got == [(2.0, 4.0), (6.0, 8.0)]  # the pre-release run ends before release
     ok2 = np.array([0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1], dtype=bool)  # bad -3..0: ends at 1
     assert _bench().no_fix_intervals_s(t, ok2) == [(0.0, 1.0)]
+
+
+def test_records_of_another_scenario_or_start_are_their_own_rows(tmp_path):
+    """``--scenario`` / ``--jam-start``: a record without them is the default case
+    (``gnss_clean`` from 600 s); the same outage, preset, calibration and seed flown in
+    another scenario from another start is a separate record and table row, labelled."""
+    b = _bench()
+    layers = dict(FLIGHT_A, t_mid_s=[1.0, 2.0])
+    base = dict(outage_s=600.0, preset="tactical", calibration="factory", seed=1,
+                modes={"batch": dict(layers=layers, fix_layers=layers)})
+    jet = dict(base, scenario="gnss_jam_20min_jet", jam_start_s=1920.0)
+    p = tmp_path / "r.jsonl"
+    import json
+    p.write_text(json.dumps(base) + "\n" + json.dumps(jet) + "\n")
+    done = b._done(p)
+    assert set(done) == {(600.0, "tactical", "factory", 1, "gnss_clean", 600.0),
+                         (600.0, "tactical", "factory", 1, "gnss_jam_20min_jet", 1920.0)}
+    rows = b.table(done.values(), markdown=True).splitlines()[2:]
+    assert len(rows) == 2
+    assert rows[0].startswith("| 10 | tactical")
+    assert rows[1].startswith("| 10 (gnss_jam_20min_jet, from 1920 s) | tactical")
