@@ -155,6 +155,10 @@ class SondeAirModel:
     direction of its error). ``alpha`` = 0.2 (neutral to slightly stable profile over
     land; 1/7 over open flat terrain, up to ~0.4 in a stable night-time layer) and a
     depth of 1000 m are assumptions of the right order, not a measurement of the day.
+    The simulator's random wind field has the same profile
+    (:class:`inswind.models.wind.RandomWindConfig`), so on simulated flights the term
+    has the right size by construction; a real day's profile (a stable night, terrain,
+    a low-level jet) can be steeper or flatter.
 
     Launch transient (``launch_transient``): the sonde is released at rest into the wind.
     The balloon accelerates to the air with its drag response time ``tau``; the launcher
@@ -415,8 +419,9 @@ class LayerConfig:
         reached ~10 km/s with a reported 1-sigma of ~20 m/s (README "Results").
     sonde_air : SondeAirModel or None
         The sonde's departure from the air it is meant to measure, added to every layer's
-        covariance (:func:`sonde_air_variance`). None: the published sigma covers the
-        sonde's own layer-mean velocity only.
+        covariance (:func:`sonde_air_variance`, and along the wind
+        :func:`boundary_layer_offset_mps` and :func:`launch_transient_variance`). None:
+        the published sigma covers the sonde's own layer-mean velocity only.
     live_guard : LiveGuardConfig
         Consistency guard of the live factor graph's layers (unused by other estimators).
     """

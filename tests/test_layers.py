@@ -458,6 +458,8 @@ def test_boundary_layer_offset_matches_a_power_law_profile() -> None:
     assert got == pytest.approx(23.5 * 0.2 * speed / 450.0, rel=1e-12)
     assert got == pytest.approx(exact, rel=0.02)
     assert boundary_layer_offset_mps(m, speed, 5.0, 1200.0) == 0.0
+    from dataclasses import replace as _r
+    assert boundary_layer_offset_mps(_r(m, boundary_layer_m=0.0), speed, 5.0, 450.0) == 0.0
     # below the line length the height is floored at L (the balloon is L above)
     assert boundary_layer_offset_mps(m, 10.0, 5.0, 5.0) == pytest.approx(
         23.5 * 0.2 * 10.0 / 30.0)
