@@ -11,7 +11,7 @@ vector sigma ``hypot(sigma_u, sigma_v)``; for ``fgo`` the layer builder's final
 shear rms (the sonde-minus-air model's, ``estimators/layers.py``) beside the simulated
 air's rms 300 m layer-mean shear, the rms of layer-mean air minus sonde after the first
 layer and that difference in the first layer (truth, for the reading only).
-``tests/test_aided_consistency.py`` asserts the batch rows of:
+``tests/test_aided_consistency.py`` asserts the ``fgo_batch`` and ``gnss_lowpass`` rows of:
 
     python benchmarks/aided_consistency.py --preset tactical --seeds 1,2,3,4
     python benchmarks/aided_consistency.py --preset consumer --jam 200:500 --seeds 1,2,3,4
