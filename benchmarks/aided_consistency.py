@@ -15,6 +15,15 @@ layer and that difference in the first layer (truth, for the reading only).
 
     python benchmarks/aided_consistency.py --preset tactical --seeds 1,2,3,4
     python benchmarks/aided_consistency.py --preset consumer --jam 200:500 --seeds 1,2,3,4
+
+``--profile FILE`` flies the GNSS sonde through a real sounding instead (scenario
+``strong_jet`` with GNSS: the sounding's own winds, pressure, temperature and site), which
+checks the near-ground terms of the sonde-minus-air model (a boundary-layer power law and
+the launch transient, ``estimators/layers.py``) on wind profiles the simulator's random
+field did not make:
+
+    python benchmarks/aided_consistency.py --seeds 1,2 --modes batch \
+        --profile tests/data/soundings/uwyo_72357_OUN_2023052212.csv
 """
 
 from __future__ import annotations
@@ -66,6 +75,7 @@ def main() -> None:
     ap.add_argument("--jam", default=None, help="START:END s after release")
     ap.add_argument("--seeds", default="1,2,3,4")
     ap.add_argument("--modes", default="batch,fixed_lag")
+    ap.add_argument("--profile", default=None, help="sounding file: fly through it")
     a = ap.parse_args()
     jam = () if a.jam is None else (tuple(float(x) for x in a.jam.split(":")),)
     names = [f"fgo_{m}" for m in a.modes.split(",")] + ["gnss_lowpass"]
@@ -73,9 +83,11 @@ def main() -> None:
     tracked: list[float] = []
     true_shear: list[tuple[float, float]] = []
     for seed in (int(s) for s in a.seeds.split(",")):
-        fl = simulate_scenario("gnss_clean", seed, duration_s=a.duration, prelaunch_s=120.0,
+        real = {} if a.profile is None else {"profile_path": a.profile, "gnss": True}
+        fl = simulate_scenario("gnss_clean" if a.profile is None else "strong_jet", seed,
+                               duration_s=a.duration, prelaunch_s=120.0,
                                sensor_preset=a.preset, calibration=a.calibration,
-                               gnss_jam=jam)
+                               gnss_jam=jam, **real)  # type: ignore[arg-type]
         ests = {f"fgo_{m}": FactorGraphEstimator(FactorGraphConfig(
             calibration=a.calibration, sensor_suite=a.preset, mode=m))
             for m in a.modes.split(",")}
@@ -87,7 +99,8 @@ def main() -> None:
             acc[n].append(nees_of(e.finish(), fl, true_shear if n == names[0] else None))
             if n.startswith("fgo") and e._final is not None and e._final._shear is not None:
                 tracked.append(e._final._shear.rms_per_s)
-    print(f"{a.preset} {a.calibration} {a.duration:.0f} s jam {a.jam} seeds {a.seeds}")
+    print(f"{a.preset} {a.calibration} {a.duration:.0f} s jam {a.jam} seeds {a.seeds}"
+          f"{'' if a.profile is None else ' profile ' + a.profile}")
     print(f"  fgo shear rms (1/s) {', '.join(f'{x:.4f}' for x in tracked)}; simulated "
           f"air {', '.join(f'{x[0]:.4f}' for x in true_shear)}; air minus sonde rms "
           f"(m/s) {', '.join(f'{x[1]:.2f}' for x in true_shear)}; first layer "
