@@ -372,13 +372,24 @@ def _magnetometer_eval(
     this: gtsam.CustomFactor,
     values: gtsam.Values,
     jacobians: list[FloatArray] | None,
+    G_t: FloatArray | None = None,
+    p0_t: FloatArray | None = None,
 ) -> FloatArray:
     """:func:`magnetometer_error` with its keys and measurement bound in advance (the
     factor's callback): scalar float code, since numpy's small-array overhead and the
-    per-call key lookups dominated this per-evaluation cost."""
-    C_tb = values.atPose3(k_pose).rotation().matrix()
+    per-call key lookups dominated this per-evaluation cost.
+
+    ``G_t`` (3 x 3, T/m, ``d b_t / d p_t`` at ``p0_t``; :func:`make_magnetometer_factor`):
+    the model field taken as ``b_t + G_t (p_t - p0_t)`` at the pose's position, with its
+    position Jacobian ``A C_tb^T G_t C_tb`` (GTSAM's Pose3 moves the position by ``C_tb
+    dp_b``)."""
+    pose = values.atPose3(k_pose)
+    C_tb = pose.rotation().matrix()
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = C_tb.tolist()
     bx, by, bz = b_t
+    if G_t is not None and p0_t is not None:
+        gx, gy, gz = (G_t @ (np.asarray(pose.translation()) - p0_t)).tolist()
+        bx, by, bz = bx + gx, by + gy, bz + gz
     if k_fe is not None:
         dx, dy, dz = values.atVector(k_fe).tolist()
         bx, by, bz = bx + dx, by + dy, bz + dz
@@ -409,6 +420,9 @@ def _magnetometer_eval(
             J = np.zeros((3, 6))
             J[:, :3] = A @ sk
             jacobians[0] = J
+        if G_t is not None and p0_t is not None:
+            Jp = C_tb.T @ G_t @ C_tb
+            jacobians[0][:, 3:] = Jp if A is None else A @ Jp
         i = 1
         if k_hi is not None:
             jacobians[i] = M_hi
@@ -603,8 +617,15 @@ def make_magnetometer_factor(
     field_error_key: int | None = None,
     robust: RobustKernel = None,
     axis_error_key: int | None = None,
+    field_gradient_t: FloatArray | None = None,
+    p0_t: FloatArray | None = None,
 ) -> gtsam.CustomFactor:
-    """CustomFactor for :func:`magnetometer_error` (isotropic ``sigma_t`` tesla per axis)."""
+    """CustomFactor for :func:`magnetometer_error` (isotropic ``sigma_t`` tesla per axis).
+
+    ``field_gradient_t`` (3 x 3, T/m) with ``p0_t`` (m): ``b_t_t`` is the model field at
+    ``p0_t`` and the factor uses ``b_t_t + field_gradient_t (p_t - p0_t)`` at the pose's
+    position ``p_t``, with that position Jacobian (``_magnetometer_eval``); None: the
+    field is ``b_t_t`` wherever the pose is (position Jacobian zero)."""
     keys = [pose_key]
     if hard_iron_key is not None:
         keys.append(hard_iron_key)
@@ -617,7 +638,9 @@ def make_magnetometer_factor(
         make_noise(np.full(3, sigma_t), robust), keys,
         partial(_magnetometer_eval, int(pose_key), hard_iron_key, field_error_key,
                 axis_error_key, tuple(np.asarray(m_b_t, dtype=float).tolist()),
-                tuple(np.asarray(b_t_t, dtype=float).tolist()), M),
+                tuple(np.asarray(b_t_t, dtype=float).tolist()), M,
+                G_t=None if field_gradient_t is None else np.array(field_gradient_t, dtype=float),
+                p0_t=None if p0_t is None else np.array(p0_t, dtype=float)),
     )
 
 

@@ -565,6 +565,7 @@ class FactorGraphConfig:
     hard_iron_sigma_t: float = 1e-6
     estimate_mag_axis_error: bool = False
     estimate_field_error: bool = True
+    mag_field_gradient: bool = True
     field_model_sigma_t: float = 150e-9
     mag_disturbance_t: float = 100e-9
     mag_average_samples: bool = True
@@ -1018,6 +1019,21 @@ def mag_axis_error_sigmas(cfg: FactorGraphConfig) -> FloatArray:
     return sig.reshape(9)
 
 
+def field_gradient(field: FieldCache, p_t: FloatArray, step_m: float = 5000.0) -> FloatArray:
+    """``d b_t / d p_t`` (3 x 3, T/m) of the model field at ``p_t``: central differences
+    over ``+-step_m`` along each ``t`` axis (one lattice cell of :class:`FieldCache`, over
+    which its interpolant is linear per cell; the main field's curvature is ~0.2 nT over
+    5 km). It holds both the rotation of the local level with position (``|b| / R``, ~8
+    nT/km) and the field's own spatial gradient (a few nT/km)."""
+    p = np.asarray(p_t, dtype=float)
+    G = np.empty((3, 3))
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = step_m
+        G[:, i] = (field.b_t(p + d) - field.b_t(p - d)) / (2.0 * step_m)
+    return G
+
+
 @register_measurement("mag")
 def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     cfg, noise, kf = ctx.config, ctx.noise, ctx.keyframe
@@ -1037,10 +1053,16 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
             memo[0], memo[1] = p, field_.b_t(p_t)
         return memo[1]  # type: ignore[no-any-return]
 
+    grad = cfg.mag_field_gradient
+
     def make(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
-        return fac.make_magnetometer_factor(key, m_b, field_at(p_t), sigma * scale,
+        b_t = field_at(p_t)
+        return fac.make_magnetometer_factor(key, m_b, b_t, sigma * scale,
                                             hard_iron_key=hi, M_hi=M, field_error_key=fe,
-                                            robust=robust, axis_error_key=ax)
+                                            robust=robust, axis_error_key=ax,
+                                            field_gradient_t=(field_gradient(field_, p_t)
+                                                              if grad else None),
+                                            p0_t=p_t if grad else None)
 
     def params(scale: float, p_t: FloatArray) -> MagnetometerParams:
         return MagnetometerParams(key, m_b, field_at(p_t), sigma * scale, M, hi, fe, robust)
