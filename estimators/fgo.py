@@ -52,8 +52,9 @@ Known limitations
   are variables through the bias evolution with the interval's mean input
   (:mod:`inswind.estimators.graph`), which neglects their effect of the input's variation
   inside one keyframe interval.
-* Gravity and the model field are evaluated at the estimate (their position Jacobians,
-  the Schuler coupling, are ignored; see :mod:`inswind.estimators.graph`).
+* Gravity is evaluated at the estimate (its position Jacobian, the Schuler coupling, is
+  ignored; see :mod:`inswind.estimators.graph`); the model field is too, with its
+  position Jacobian in the magnetometer factor (``FactorGraphConfig.mag_field_gradient``).
 * GTSAM's Coriolis correction uses the interval's start velocity: with the pendulum the
   velocity changes by up to ~1 m/s within a second, an error of 2 omega_ie x dv/2, up to
   7e-5 m/s^2 in one interval, zero-mean over swings.

@@ -73,7 +73,9 @@ Factors
   pressure_height_sigma_m` with the suite's barometer noise and offset.
 * **Magnetometer** (:func:`~inswind.estimators.factors.magnetometer_error`): the frame's
   samples de-rotated to the keyframe's body frame with the gyro increments and averaged
-  (``mag_average_samples``), against the WMM field at the estimated position; optional
+  (``mag_average_samples``), against the WMM field at the estimated position, linearised
+  there in position (``mag_field_gradient``: ``b_t + G (p_t - p_0)``, ``G = d b_t / d p_t``
+  the local level's rotation with position plus the field's own gradient); optional
   hard-iron and field-model-error variables. It constrains 2 of 3 attitude DOF.
 * Pre-launch: zero-velocity priors, a position prior at the station and optionally a
   zero-rotation between keyframes (the simulator's pre-launch is static), applied only
@@ -428,6 +430,20 @@ class FactorGraphConfig:
         variable (``estimate_mag_axis_error``); measured on ``tac`` (900 s, live), 3-D
         prior against magnitude-only: 2.0 / 3.6 against 7.6 / 12.7 m/s RMS
         per-component error at 300 / 600 s.
+    mag_field_gradient : bool
+        Give the magnetometer factor the model field's position Jacobian: the field at
+        the pose is ``b_t(p_0) + G (p_t - p_0)`` with ``G = d b_t / d p_t`` at the position
+        ``p_0`` where the factor is made (:func:`field_gradient`: central differences
+        over 5 km; mostly the rotation of the local level with position, ``|b| / R`` ~ 8
+        nT/km, plus the field's own gradient of a few nT/km). Off, the field is taken as
+        ``b_t(p_0)`` wherever the pose is: a horizontal position error ``dp`` then reads
+        as a rotation of the field by ``dp / R``, which the factor can only explain by
+        turning the sonde by as much; with gravity also evaluated at the estimate
+        (rotated the same way) the tilt this leaves is not the Schuler loop's restoring
+        one, and the live fixed-lag smoother ran away late in the flight
+        (docs/live-smoother.md: tactical ``factory`` seed 2, 80 m/s at 3600 s off, 6 m/s
+        on). The batch's vectorised magnetometer block carries the same Jacobian
+        (:class:`~inswind.estimators.mag_block.MagnetometerParams`).
     field_model_sigma_t : float
         Its prior 1-sigma along the field (T); WMM2025 uncertainty is ~100-160 nT per
         component.
@@ -1065,7 +1081,9 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
                                             p0_t=p_t if grad else None)
 
     def params(scale: float, p_t: FloatArray) -> MagnetometerParams:
-        return MagnetometerParams(key, m_b, field_at(p_t), sigma * scale, M, hi, fe, robust)
+        return MagnetometerParams(key, m_b, field_at(p_t), sigma * scale, M, hi, fe, robust,
+                                  field_gradient(field_, p_t) if grad else None,
+                                  np.asarray(p_t, dtype=float) if grad else None)
 
     s = ctx.scale("mag")
     p0 = np.asarray(ctx.p_t_est, dtype=float)

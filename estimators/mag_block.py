@@ -55,6 +55,8 @@ class MagnetometerParams:
     hard_iron_key: int | None
     field_error_key: int | None
     robust: RobustKernel
+    field_gradient_t: FloatArray | None = None
+    p0_t: FloatArray | None = None
 
 
 class MagnetometerBlock:
@@ -76,6 +78,13 @@ class MagnetometerBlock:
         self.b_t = np.array([p.b_t_t for p in params], dtype=float)
         self.sigma = np.array([p.sigma_t for p in params], dtype=float)
         self.M = np.array([p.M_hi for p in params], dtype=float)
+        # the model field's position Jacobian (make_magnetometer_factor's field_gradient_t):
+        # zero where a factor has none
+        self.G = np.array([np.zeros((3, 3)) if p.field_gradient_t is None
+                           else p.field_gradient_t for p in params], dtype=float)
+        self.p0 = np.array([np.zeros(3) if p.p0_t is None else p.p0_t for p in params],
+                           dtype=float)
+        self._has_G = any(p.field_gradient_t is not None for p in params)
         self._unit = gtsam.noiseModel.Unit.Create(3)
 
     def __len__(self) -> int:
@@ -83,8 +92,12 @@ class MagnetometerBlock:
 
     def _residuals(self, values: gtsam.Values) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Rotations ``C_tb`` (n, 3, 3), predicted body field ``m`` (n, 3), errors (n, 3)."""
-        R = np.array([values.atPose3(k).rotation().matrix() for k in self.pose_keys])
+        poses = [values.atPose3(k) for k in self.pose_keys]
+        R = np.array([x.rotation().matrix() for x in poses])
         b = self.b_t
+        if self._has_G:
+            p = np.array([x.translation() for x in poses], dtype=float)
+            b = b + np.einsum("nij,nj->ni", self.G, p - self.p0)
         if self.fe is not None:
             b = b + np.asarray(values.atVector(self.fe), dtype=float)
         m = np.einsum("nji,nj->ni", R, b)
@@ -128,6 +141,8 @@ class MagnetometerBlock:
         A_x[:, 0, 1], A_x[:, 0, 2] = -m[:, 2], m[:, 1]
         A_x[:, 1, 0], A_x[:, 1, 2] = m[:, 2], -m[:, 0]
         A_x[:, 2, 0], A_x[:, 2, 1] = -m[:, 1], m[:, 0]
+        if self._has_G:  # position block C_tb^T G C_tb (Pose3 moves p by C_tb dp_b)
+            A_x[:, :, 3:] = np.einsum("nji,njk,nkl->nil", R, self.G, R)
         A_x *= s[:, None, None]
         rhs = -e * s[:, None]
         A_h = self.M * s[:, None, None] if self.hi is not None else None

@@ -140,3 +140,38 @@ def test_position_error_moves_the_position_not_the_attitude() -> None:
     assert pos0 == pytest.approx(30e3, rel=1e-3)  # the position cannot move
     assert att1 < 0.1 * att0
     assert pos1 < 0.2 * 30e3
+
+
+@pytest.mark.parametrize("robust", [None, "huber"])
+def test_magnetometer_block_with_gradient_equals_gtsam_linearisation(robust) -> None:
+    """The batch's vectorised block (``estimators/mag_block.py``) with the field gradient
+    against GTSAM's linearisation of the same custom factors: residuals, error, whitened
+    Jacobian and right-hand side."""
+    from inswind.estimators.mag_block import MagnetometerBlock, MagnetometerParams, SplitGraph
+
+    rng = np.random.default_rng(5)
+    v = gtsam.Values()
+    v.insert(900, rng.normal(0.0, 1e-6, 3))
+    v.insert(901, rng.normal(0.0, 1e-7, 3))
+    g = gtsam.NonlinearFactorGraph()
+    params = []
+    for k in range(30):
+        p0 = rng.normal(0.0, 20e3, 3)
+        v.insert(k, gtsam.Pose3(gtsam.Rot3.Expmap(rng.normal(0.0, 1.0, 3)),
+                                p0 + rng.normal(0.0, 10e3, 3)))
+        m_b, b_t = rng.normal(0.0, 3e-5, 3), rng.normal(0.0, 3e-5, 3)
+        G = rng.normal(0.0, 8e-12, (3, 3))
+        M = np.eye(3) + 0.1 * rng.normal(size=(3, 3))
+        sigma = 1e-6 * (1.0 + rng.random())
+        g.add(fac.make_magnetometer_factor(k, m_b, b_t, sigma, hard_iron_key=900, M_hi=M,
+                                           field_error_key=901, robust=robust,
+                                           field_gradient_t=G, p0_t=p0))
+        params.append(MagnetometerParams(k, m_b, b_t, sigma, M, 900, 901, robust, G, p0))
+    split = SplitGraph(gtsam.NonlinearFactorGraph(), MagnetometerBlock(params))
+    e_gtsam = np.array([np.asarray(g.at(i).unwhitenedError(v)) for i in range(g.size())])
+    np.testing.assert_allclose(split.block.residuals(v), e_gtsam, rtol=1e-12, atol=1e-20)
+    assert split.error(v) == pytest.approx(g.error(v), rel=1e-12)
+    A1, b1 = g.linearize(v).jacobian()
+    A2, b2 = split.linearize(v).jacobian()
+    np.testing.assert_allclose(A2, A1, rtol=0, atol=1e-12 * np.abs(A1).max())
+    np.testing.assert_allclose(b2, b1, rtol=0, atol=1e-12 * np.abs(b1).max())
