@@ -349,7 +349,10 @@ def magnetometer_error(
 
     Jacobians, with ``m = C_tb^T (b_t + db_t)``: pose ``[(I + S) skew(m), 0]`` (3 x 6,
     from ``Exp(dphi)^T m = m - dphi x m``); hard iron ``M``; field error
-    ``(I + S) C_tb^T``; axis error ``d e_i / d S_ij = m_j`` (3 x 9).
+    ``(I + S) C_tb^T``; axis error ``d e_i / d S_ij = m_j`` (3 x 9). With the field's
+    position gradient (:func:`make_magnetometer_factor`, ``field_gradient_t``) ``b_t`` is
+    ``b_t + G (p_t - p_0)`` and the pose Jacobian's position block ``(I + S) C_tb^T G
+    C_tb``.
     """
     keys = [int(k) for k in this.keys()]
     i_fe = 1 + int(has_hard_iron)

@@ -438,11 +438,11 @@ class FactorGraphConfig:
         nT/km, plus the field's own gradient of a few nT/km). Off, the field is taken as
         ``b_t(p_0)`` wherever the pose is: a horizontal position error ``dp`` then reads
         as a rotation of the field by ``dp / R``, which the factor can only explain by
-        turning the sonde by as much; with gravity also evaluated at the estimate
-        (rotated the same way) the tilt this leaves is not the Schuler loop's restoring
-        one, and the live fixed-lag smoother ran away late in the flight
-        (docs/live-smoother.md: tactical ``factory`` seed 2, 80 m/s at 3600 s off, 6 m/s
-        on). The batch's vectorised magnetometer block carries the same Jacobian
+        turning the sonde by as much: the position error becomes an attitude error, and
+        the live fixed-lag smoother ran away late in the flight
+        (docs/live-smoother.md: tactical ``factory`` seed 2, the newest keyframe's
+        velocity 82 m/s off at 3590 s after launch without it, 3.3 m/s with it). The
+        batch's vectorised magnetometer block carries the same Jacobian
         (:class:`~inswind.estimators.mag_block.MagnetometerParams`).
     field_model_sigma_t : float
         Its prior 1-sigma along the field (T); WMM2025 uncertainty is ~100-160 nT per
