@@ -73,7 +73,9 @@ Factors
   pressure_height_sigma_m` with the suite's barometer noise and offset.
 * **Magnetometer** (:func:`~inswind.estimators.factors.magnetometer_error`): the frame's
   samples de-rotated to the keyframe's body frame with the gyro increments and averaged
-  (``mag_average_samples``), against the WMM field at the estimated position; optional
+  (``mag_average_samples``), against the WMM field at the estimated position, linearised
+  there in position (``mag_field_gradient``: ``b_t + G (p_t - p_0)``, ``G = d b_t / d p_t``
+  the local level's rotation with position plus the field's own gradient); optional
   hard-iron and field-model-error variables. It constrains 2 of 3 attitude DOF.
 * Pre-launch: zero-velocity priors, a position prior at the station and optionally a
   zero-rotation between keyframes (the simulator's pre-launch is static), applied only
@@ -425,6 +427,20 @@ class FactorGraphConfig:
         variable (``estimate_mag_axis_error``); measured on ``tac`` (900 s, live), 3-D
         prior against magnitude-only: 2.0 / 3.6 against 7.6 / 12.7 m/s RMS
         per-component error at 300 / 600 s.
+    mag_field_gradient : bool
+        Give the magnetometer factor the model field's position Jacobian: the field at
+        the pose is ``b_t(p_0) + G (p_t - p_0)`` with ``G = d b_t / d p_t`` at the position
+        ``p_0`` where the factor is made (:func:`field_gradient`: central differences
+        over 5 km; mostly the rotation of the local level with position, ``|b| / R`` ~ 8
+        nT/km, plus the field's own gradient of a few nT/km). Off, the field is taken as
+        ``b_t(p_0)`` wherever the pose is: a horizontal position error ``dp`` then reads
+        as a rotation of the field by ``dp / R``, which the factor can only explain by
+        turning the sonde by as much: the position error becomes an attitude error, and
+        the live fixed-lag smoother ran away late in the flight
+        (docs/live-smoother.md: tactical ``factory`` seed 2, the newest keyframe's
+        velocity 82 m/s off at 3590 s after launch without it, 3.3 m/s with it). The
+        batch's vectorised magnetometer block carries the same Jacobian
+        (:class:`~inswind.estimators.mag_block.MagnetometerParams`).
     field_model_sigma_t : float
         Its prior 1-sigma along the field (T); WMM2025 uncertainty is ~100-160 nT per
         component.
@@ -562,6 +578,7 @@ class FactorGraphConfig:
     hard_iron_sigma_t: float = 1e-6
     estimate_mag_axis_error: bool = False
     estimate_field_error: bool = True
+    mag_field_gradient: bool = True
     field_model_sigma_t: float = 150e-9
     mag_disturbance_t: float = 100e-9
     mag_average_samples: bool = True
@@ -1015,6 +1032,21 @@ def mag_axis_error_sigmas(cfg: FactorGraphConfig) -> FloatArray:
     return sig.reshape(9)
 
 
+def field_gradient(field: FieldCache, p_t: FloatArray, step_m: float = 5000.0) -> FloatArray:
+    """``d b_t / d p_t`` (3 x 3, T/m) of the model field at ``p_t``: central differences
+    over ``+-step_m`` along each ``t`` axis (one lattice cell of :class:`FieldCache`, over
+    which its interpolant is linear per cell; the main field's curvature is ~0.2 nT over
+    5 km). It holds both the rotation of the local level with position (``|b| / R``, ~8
+    nT/km) and the field's own spatial gradient (a few nT/km)."""
+    p = np.asarray(p_t, dtype=float)
+    G = np.empty((3, 3))
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = step_m
+        G[:, i] = (field.b_t(p + d) - field.b_t(p - d)) / (2.0 * step_m)
+    return G
+
+
 @register_measurement("mag")
 def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     cfg, noise, kf = ctx.config, ctx.noise, ctx.keyframe
@@ -1034,13 +1066,21 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
             memo[0], memo[1] = p, field_.b_t(p_t)
         return memo[1]  # type: ignore[no-any-return]
 
+    grad = cfg.mag_field_gradient
+
     def make(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
-        return fac.make_magnetometer_factor(key, m_b, field_at(p_t), sigma * scale,
+        b_t = field_at(p_t)
+        return fac.make_magnetometer_factor(key, m_b, b_t, sigma * scale,
                                             hard_iron_key=hi, M_hi=M, field_error_key=fe,
-                                            robust=robust, axis_error_key=ax)
+                                            robust=robust, axis_error_key=ax,
+                                            field_gradient_t=(field_gradient(field_, p_t)
+                                                              if grad else None),
+                                            p0_t=p_t if grad else None)
 
     def params(scale: float, p_t: FloatArray) -> MagnetometerParams:
-        return MagnetometerParams(key, m_b, field_at(p_t), sigma * scale, M, hi, fe, robust)
+        return MagnetometerParams(key, m_b, field_at(p_t), sigma * scale, M, hi, fe, robust,
+                                  field_gradient(field_, p_t) if grad else None,
+                                  np.asarray(p_t, dtype=float) if grad else None)
 
     s = ctx.scale("mag")
     p0 = np.asarray(ctx.p_t_est, dtype=float)
