@@ -18,7 +18,11 @@ first layer's east/north error. Seeds run in ``--jobs`` processes (default 1).
 ``--set KEY=VALUE`` overrides a ``FactorGraphConfig`` field (JSON value). ``--zero
 TRIAD.FIELD,...`` sets datasheet fields of the *simulated* sensors to zero (the estimator
 keeps the datasheet): a diagnostic of which error drives the result, as
-``benchmarks/fgo_error_sources.py``.
+``benchmarks/fgo_error_sources.py``. ``--sim KEY=VALUE`` overrides a ``ScenarioSpec`` field
+of the simulated flight (JSON value; e.g. ``bias_instability="flicker"``, the in-run bias
+as a flicker floor instead of the single Gauss-Markov term the estimator assumes) and
+``--flight KEY=VALUE`` a ``FlightConfig`` field (e.g. ``sonde_axis_tilt_rad=0.07``, the
+sonde's axis off its line): the simulator breaking an assumption the estimator makes.
 """
 
 from __future__ import annotations
@@ -36,9 +40,10 @@ from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
 from inswind.scenarios.simulate import simulate_scenario
 
 
-def _one(args: tuple[str, str, str, str, int, float, str, dict[str, object], str]
+def _one(args: tuple[str, str, str, str, int, float, str, dict[str, object], str,
+                     dict[str, object], dict[str, object]]
          ) -> tuple[int, np.ndarray, float, dict[str, object]]:
-    scenario, preset, cal, est_cal, seed, duration, mode, over, zero = args
+    scenario, preset, cal, est_cal, seed, duration, mode, over, zero, sim_over, fl_opts = args
     fields = [f.split(".") for f in zero.split(",") if f]
     datasheet = sim.get_suite
 
@@ -53,7 +58,8 @@ def _one(args: tuple[str, str, str, str, int, float, str, dict[str, object], str
     sim.get_suite = zeroed  # type: ignore[assignment]
     try:
         flight = simulate_scenario(scenario, seed, sensor_preset=preset, calibration=cal,
-                                   duration_s=duration)
+                                   duration_s=duration, flight_options=fl_opts or None,
+                                   **sim_over)
     finally:
         sim.get_suite = datasheet  # type: ignore[assignment]
     est = FactorGraphEstimator(FactorGraphConfig(sensor_suite=preset, calibration=est_cal,
@@ -91,19 +97,26 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--zero", default="", help="TRIAD.FIELD,... zeroed in the simulator")
+    ap.add_argument("--sim", action="append", default=[], metavar="KEY=VALUE",
+                    help="ScenarioSpec field of the simulated flight (JSON value)")
+    ap.add_argument("--flight", action="append", default=[], metavar="KEY=VALUE",
+                    help="FlightConfig field of the simulated flight (JSON value)")
     a = ap.parse_args()
     over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.set)}
+    sim_over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.sim)}
+    fl_over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.flight)}
     seeds = [int(s) for s in a.seeds.split(",")]
     est_cal = a.est_calibration or a.calibration
     jobs = [(a.scenario, a.sensors, a.calibration, est_cal, s, a.duration, a.mode, over,
-             a.zero) for s in seeds]
+             a.zero, sim_over, fl_over) for s in seeds]
     if a.jobs > 1:
         with ProcessPoolExecutor(a.jobs) as ex:
             res = list(ex.map(_one, jobs))
     else:
         res = [_one(j) for j in jobs]
     print(f"{a.sensors} {a.calibration} (estimator: {est_cal}) {a.mode}, {a.scenario}, "
-          f"{a.duration:g} s, seeds {a.seeds}, set {over or '-'}, zeroed {a.zero or '-'}")
+          f"{a.duration:g} s, seeds {a.seeds}, set {over or '-'}, zeroed {a.zero or '-'}, "
+          f"simulated {sim_over or '-'}, flight {fl_over or '-'}")
     times = [float(x) for x in a.times.split(",")]
     for seed, r, wall, diag in res:
         first = r[0] if len(r) else [np.nan] * 5
