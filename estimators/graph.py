@@ -144,6 +144,7 @@ __all__ = [
     "register_measurement",
     "AdaptiveNoise",
     "FieldCache",
+    "field_gradient",
     "GraphBuilder",
 ]
 
