@@ -116,6 +116,10 @@ def main() -> None:
     ap.add_argument("--diagonal-floor", type=float, default=1e-6)
     ap.add_argument("--iterations", type=int, default=40,
                     help="LM iterations from the truth and from the solution")
+    ap.add_argument("--consistency-only", action="store_true",
+                    help="print the solution's cost per factor kind as solved, with gravity "
+                         "re-evaluated at its positions, and with every position-dependent "
+                         "term re-evaluated there (_Batch._refresh); then stop")
     a = ap.parse_args()
     over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.set)}
 
@@ -133,6 +137,25 @@ def main() -> None:
     eng = est._engine  # noqa: SLF001 (diagnostic)
     graph, sol, kfs, b = eng.graph, eng.result, eng.kfs, est.builder
     origin = b.origin
+    if a.consistency_only:
+        kinds0 = _kinds(graph, eng.records)
+        as_solved = _errors(graph, kinds0, sol)
+        for k, (_, params) in eng.imu.items():
+            prev, kf = kfs[k - 1], kfs[k]
+            p0 = np.asarray(sol.atPose3(prev.x).translation())
+            params.n_gravity = b.gravity_t(p0 + 0.5 * (kf.t_s - prev.t_s)
+                                           * sol.atVector(prev.v))
+        grav = _errors(graph, kinds0, sol)
+        eng._refresh(sol)  # noqa: SLF001
+        every = _errors(graph, kinds0, sol)
+        print(f"{a.sensors} {a.calibration} seed {a.seed}: batch_error "
+              f"{eng.stats.get('batch_error')}, largest position shift since the last "
+              f"refresh {eng.stats.get('batch_max_shift_m')} m; cost by factor kind "
+              "as solved / gravity at the solution / everything at the solution")
+        for k in sorted(every, key=lambda k: (k == "TOTAL", k)):
+            print(f"  {k:28s} {as_solved.get(k, 0.0):10.1f} {grav.get(k, 0.0):10.1f} "
+                  f"{every.get(k, 0.0):10.1f}")
+        return
 
     # --- truth values ------------------------------------------------------------------
     dt = float(traj.t_s[1] - traj.t_s[0])
