@@ -127,8 +127,7 @@ def main() -> None:
             per_t.append(float(np.sqrt(np.mean(np.concatenate([r[sel, 1], r[sel, 2]]) ** 2)))
                          if sel.any() else float("nan"))
         extra = {k: diag[k] for k in ("batch_lm_iterations", "batch_init_smoother_fallbacks",
-                                      "batch_error", "smoother_fallbacks", "batch_chosen",
-                                      "batch_cost_single", "batch_cost_staged",
+                                      "batch_error", "smoother_fallbacks",
                                       "batch_total_s") if k in diag}
         print(f"  seed {seed}: {len(r)} layers, wall {wall:.1f} s, first layer (t {first[0]:.0f}"
               f" s) error east {first[1]:.2f} north {first[2]:.2f} m/s, coverage {cov:.2f}; "

@@ -838,7 +838,6 @@ class _Batch:
         self.result: gtsam.Values | None = None
         self.stats: dict[str, float | int | str | None] = {}
         self.live = _FixedLag(est, publish=False)  # the initialiser (:meth:`_initialise`)
-        self._fmax: NDArray[np.int64] | None = None
 
     def _add_factor(self, f: gtsam.NonlinearFactor) -> int:
         self.graph.add(f)
@@ -867,77 +866,9 @@ class _Batch:
             return
         est, p_eval = self._initialise()
         t_init = time.perf_counter()
+        # elimination order: nested dissection of the keyframe chain, flight constants
+        # last (keyframe_dissection_ordering: 125 ms per step instead of COLAMD's 159 ms)
         ordering = keyframe_dissection_ordering([int(k) for k in est.keys()])
-        if self.cfg.batch_stage_s is None or not self._stage_ends():
-            est = self._solve(est, p_eval, ordering)
-        else:
-            # two candidates from the same initial values, the one of lower cost kept
-            # (each cost with gravity and the measurement factors at its own positions)
-            one = self._solve(gtsam.Values(est), p_eval, ordering)
-            cost_one = self._cost(one)
-            stats_one = dict(self.stats)
-            self._refresh(est)
-            staged, p_staged = self._grow(est)
-            staged = self._solve(staged, p_staged, ordering)
-            cost_staged = self._cost(staged)
-            self.stats["batch_cost_single"] = cost_one
-            self.stats["batch_cost_staged"] = cost_staged
-            if cost_one <= cost_staged:
-                keep = {k: v for k, v in self.stats.items() if k.startswith("batch_cost")
-                        or k.startswith("batch_stage")}
-                self.stats = {**stats_one, **keep}
-                self._refresh(one)
-                est = one
-            self.stats["batch_chosen"] = "single" if est is one else "staged"
-        t_solve = time.perf_counter()
-        self.result = est
-        # the marginals at the solution need every factor linearised there: the
-        # linearised pressure-height factors made at an earlier position (their row is
-        # the ellipsoid normal at that position, up to 0.3 mrad off the vertical at the
-        # solution, a horizontal information no sensor carries) are re-made at it.
-        # Measured (benchmarks/fgo_seeds.py short, seeds 1-6, batch, layers below
-        # 150 m/s): median NEES 5.24 -> 4.95, coverage 53 -> 56 %, the winds unchanged;
-        # re-making the magnetometer factors (model field) and gravity too changed
-        # nothing more (positions moved < batch_refresh_min_shift_m since they were made)
-        for i, r in self.records:
-            if r.kind == "baro" and r.make is not None:
-                r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
-                r.factor = r.make(r.scale, r.p_t)
-                self.graph.replace(i, r.factor)
-        try:
-            self.marginals = QrMarginals(self._split_graph(), est, ordering)
-        except RuntimeError as exc:
-            self.marginals = None
-            self.stats["marginals_error"] = f"{type(exc).__name__}: {str(exc)[:120]}"
-        t_marg = time.perf_counter()
-        launch = self.b.launch_t_ns
-        if launch is not None:
-            for kf in self.kfs:
-                if kf.t_ns >= launch:
-                    self.est._emit(kf, est.atPose3(kf.x), est.atVector(kf.v), self.est._final,
-                                   record=True)
-            if self.est._final is not None:
-                self.est._final.flush()
-        t_end = time.perf_counter()
-        for kind in ("baro", "mag"):
-            ss = [r.scale for _, r in self.records if r.kind == kind]
-            if ss:
-                self.stats[f"batch_scale_{kind}_median"] = float(np.median(ss))
-        self.stats.update({
-            "batch_keyframes": len(self.kfs), "batch_factors": int(self.graph.size()),
-            "batch_init_s": t_init - t_start, "batch_solve_s": t_solve - t_init,
-            "batch_marginals_s": t_marg - t_solve, "batch_layers_s": t_end - t_marg,
-            "batch_total_s": t_end - t_start,
-        })
-
-    def _solve(self, est: gtsam.Values, p_eval: dict[int, FloatArray],
-               ordering: gtsam.Ordering) -> gtsam.Values:
-        """The whole-flight Levenberg-Marquardt solve from ``est`` (gravity and the
-        measurement factors evaluated at the positions ``p_eval``), with up to
-        ``batch_refresh_passes`` re-evaluations at the solution. The elimination order
-        is the nested dissection of the keyframe chain, flight constants last
-        (:func:`keyframe_dissection_ordering`: 125 ms per step instead of COLAMD's
-        159 ms)."""
         # a few iterations bring the positions near the solution; gravity and the model
         # field are then re-evaluated there and the same solve continues (one refresh
         # costs no separate convergence tail)
@@ -982,139 +913,74 @@ class _Batch:
         if maybe_refresh(est):        # and once more if the solve still moved them
             est = solve(solver(lm.lam), est, 5)
         del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
-        self.stats.update({"batch_lm_iterations": iters, "batch_lm_trials": trials,
-                           "batch_refreshes": refreshes})
-        return est
+        t_solve = time.perf_counter()
+        self.result = est
+        # the marginals at the solution need every factor linearised there: the
+        # linearised pressure-height factors made at an earlier position (their row is
+        # the ellipsoid normal at that position, up to 0.3 mrad off the vertical at the
+        # solution, a horizontal information no sensor carries) are re-made at it.
+        # Measured (benchmarks/fgo_seeds.py short, seeds 1-6, batch, layers below
+        # 150 m/s): median NEES 5.24 -> 4.95, coverage 53 -> 56 %, the winds unchanged;
+        # re-making the magnetometer factors (model field) and gravity too changed
+        # nothing more (positions moved < batch_refresh_min_shift_m since they were made)
+        for i, r in self.records:
+            if r.kind == "baro" and r.make is not None:
+                r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
+                r.factor = r.make(r.scale, r.p_t)
+                self.graph.replace(i, r.factor)
+        try:
+            self.marginals = QrMarginals(self._split_graph(), est, ordering)
+        except RuntimeError as exc:
+            self.marginals = None
+            self.stats["marginals_error"] = f"{type(exc).__name__}: {str(exc)[:120]}"
+        t_marg = time.perf_counter()
+        launch = self.b.launch_t_ns
+        if launch is not None:
+            for kf in self.kfs:
+                if kf.t_ns >= launch:
+                    self.est._emit(kf, est.atPose3(kf.x), est.atVector(kf.v), self.est._final,
+                                   record=True)
+            if self.est._final is not None:
+                self.est._final.flush()
+        t_end = time.perf_counter()
+        for kind in ("baro", "mag"):
+            ss = [r.scale for _, r in self.records if r.kind == kind]
+            if ss:
+                self.stats[f"batch_scale_{kind}_median"] = float(np.median(ss))
+        self.stats.update({
+            "batch_keyframes": len(self.kfs), "batch_factors": int(self.graph.size()),
+            "batch_lm_iterations": iters, "batch_lm_trials": trials,
+            "batch_refreshes": refreshes,
+            "batch_init_s": t_init - t_start, "batch_solve_s": t_solve - t_init,
+            "batch_marginals_s": t_marg - t_solve, "batch_layers_s": t_end - t_marg,
+            "batch_total_s": t_end - t_start,
+        })
 
-    def _cost(self, est: gtsam.Values) -> float:
-        """The graph's cost (``0.5 chi^2``, robust kernels included) at ``est`` with
-        gravity and the measurement factors re-evaluated at ``est``'s positions."""
-        self._refresh(est)
-        return float(self._split_graph().error(est))
-
-    def _split_graph(self, upto: int | None = None
-                     ) -> gtsam.NonlinearFactorGraph | SplitGraph:
+    def _split_graph(self) -> gtsam.NonlinearFactorGraph | SplitGraph:
         """The graph with its magnetometer factors as one vectorised block (same system,
         :mod:`inswind.estimators.mag_block`; measured on the paper-part hour: 96 -> 65 ms
         per linearisation, 39 -> 22 ms per error evaluation), or the graph itself when it
-        has no such factors. ``upto``: only the factors whose keyframe keys all have
-        indexes ``<= upto`` (the graph of the flight up to that keyframe)."""
-        keep = None if upto is None else self._factors_upto(upto)
+        has no such factors."""
         idx, params = [], []
         for i, r in self.records:
-            if keep is not None and i not in keep:
-                continue
             if r.mag_params is not None and r.p_t is not None:
                 idx.append(i)
                 params.append(r.mag_params(r.scale, r.p_t))
-        plain = keep is None
-        if not params and plain:
+        if not params:
             return self.graph
         try:
-            block = MagnetometerBlock(params) if params else None
+            block = MagnetometerBlock(params)
         except ValueError:  # mixed keys or kernels: leave the graph as it is
-            block, idx = None, []
-        if block is None and plain:
             return self.graph
-        rest = self._graph_without(set(idx), keep)
-        return rest if block is None else SplitGraph(rest, block)
+        return SplitGraph(self._graph_without(set(idx)), block)
 
-    def _graph_without(self, skip: set[int], keep: set[int] | None = None
-                       ) -> gtsam.NonlinearFactorGraph:
-        """The graph's factors except those at the indexes ``skip`` (and, with ``keep``,
-        only those in it; shared, not copied)."""
+    def _graph_without(self, skip: set[int]) -> gtsam.NonlinearFactorGraph:
+        """The graph's factors except those at the indexes ``skip`` (shared, not copied)."""
         rest = gtsam.NonlinearFactorGraph()
         for i in range(self.graph.size()):
-            if i not in skip and (keep is None or i in keep):
+            if i not in skip:
                 rest.add(self.graph.at(i))
         return rest
-
-    def _factors_upto(self, upto: int) -> set[int]:
-        """Indexes of the factors whose keyframe keys (``x``, ``v``, ``b``) all have
-        symbol indexes ``<= upto``."""
-        if self._fmax is None or len(self._fmax) != self.graph.size():
-            fmax = np.full(self.graph.size(), -1, dtype=np.int64)
-            for i in range(self.graph.size()):
-                for k in self.graph.at(i).keys():
-                    sym = gtsam.Symbol(int(k))
-                    if chr(sym.chr()) in "xvb":
-                        fmax[i] = max(fmax[i], int(sym.index()))
-            self._fmax = fmax
-        return {int(i) for i in np.flatnonzero(self._fmax <= upto)}
-
-    def _stage_ends(self) -> list[int]:
-        """Last keyframe index of each growing-window stage (``batch_stage_s``): stages
-        end every ``batch_stage_s`` after launch; the last stage is the whole flight."""
-        launch, step = self.b.launch_t_ns, self.cfg.batch_stage_s
-        if launch is None or step is None or step <= 0.0:
-            return []
-        ends: list[int] = []
-        t_next = launch + int(step * 1e9)
-        for kf in self.kfs:
-            if kf.t_ns > t_next:
-                ends.append(kf.index - 1)
-                while kf.t_ns > t_next:
-                    t_next += int(step * 1e9)
-        return [e for e in ends if e < len(self.kfs) - 1]
-
-    def _grow(self, est: gtsam.Values) -> tuple[gtsam.Values, dict[int, FloatArray]]:
-        """Growing-window initialisation of the whole-flight solve.
-
-        The flight up to the end of the first stage is solved as a batch from the
-        initial values (``batch_stage_iterations`` Levenberg-Marquardt iterations); the
-        keyframes of the next stage are then re-initialised from that solution's last
-        keyframe (:meth:`_reinit`: the IMU factors' preintegrated increments chained from
-        it, the biases at the initial values' changes added to the solved one), gravity
-        and the measurement factors re-evaluated (:meth:`_refresh`), and the flight up to
-        the next stage's end is solved from there, warm-started, and so on; the
-        whole-flight solve of :meth:`finish` is the last stage. Each stage starts from a
-        batch solution of the flight so far, so the initial values' error late in the
-        flight (the live smoother's drift) does not set the basin of the whole-flight
-        solve. Measured results: docs/fgo-error-model.md, "Batch initialisation".
-        """
-        ends = self._stage_ends()
-        p_eval = {kf.index: np.asarray(est.atPose3(kf.x).translation()) for kf in self.kfs}
-        if not ends:
-            return est, p_eval
-        init = gtsam.Values(est)
-        glob = [k for k in self.b.global_keys() if est.exists(k)]
-        iters = 0
-        bounds = ends + [len(self.kfs) - 1]
-        for j, n in enumerate(ends):
-            keys = [k for kf in self.kfs[:n + 1] for k in (kf.x, kf.v, kf.b)] + glob
-            sub = self._split_graph(upto=n)
-            lm = LevenbergMarquardt(sub, ordering=keyframe_dissection_ordering(keys),
-                                    velocity_tol_mps=self.cfg.batch_velocity_tol_mps,
-                                    scaling=self.cfg.batch_scaling)
-            sol, info = lm.run(est.extract(keys), self.cfg.batch_stage_iterations)
-            iters += int(info["iterations"])
-            est.update(sol)
-            self._reinit(est, init, n, bounds[j + 1])
-            p_eval = self._refresh(est)
-        self.stats["batch_stage_iterations"] = iters
-        self.stats["batch_stages"] = len(ends)
-        return est, p_eval
-
-    def _reinit(self, est: gtsam.Values, init: gtsam.Values, n: int, m: int) -> None:
-        """Keyframes ``n + 1 .. m`` of ``est`` re-initialised from keyframe ``n``'s value
-        in ``est`` (:meth:`_grow`): each pose and velocity predicted by its IMU factor's
-        preintegrated increment from the previous one (``PreintegratedImuMeasurements.
-        predict`` with the factor's own bias key ``B(k)``, so the re-initialised values
-        satisfy the IMU factors exactly), each bias at its initial value plus keyframe
-        ``n``'s change (solution minus ``init``): the initial values' bias shape is kept
-        and anchored to the solution."""
-        kn = self.kfs[n]
-        db = est.atConstantBias(kn.b).vector() - init.atConstantBias(kn.b).vector()
-        nav = gtsam.NavState(est.atPose3(kn.x), est.atVector(kn.v))
-        for kf in self.kfs[n + 1:m + 1]:
-            bias = gtsam.imuBias.ConstantBias(
-                *np.split(init.atConstantBias(kf.b).vector() + db, 2))
-            imu = self.imu.get(kf.index)
-            if imu is not None:  # the IMU factor into keyframe k uses B(k)
-                nav = imu[0].preintegratedMeasurements().predict(nav, bias)
-            est.update(kf.x, nav.pose())
-            est.update(kf.v, nav.velocity())
-            est.update(kf.b, bias)
 
     def _initialise(self) -> tuple[gtsam.Values, dict[int, FloatArray]]:
         """The initial values of the whole-flight solve: the live smoother's (run over the

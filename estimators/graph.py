@@ -556,19 +556,6 @@ class FactorGraphConfig:
     batch_velocity_tol_mps : float or None
         The whole-flight solve also stops once an accepted step at the damping floor
         moves no velocity by more than this (m/s); None: error decrease only.
-    batch_stage_s : float or None
-        Also solve the batch from a growing-window initialisation and keep the candidate
-        of lower graph cost (``_Batch._grow``): the flight up to ``batch_stage_s`` after
-        launch is solved from the live smoother's estimates, the next ``batch_stage_s``
-        of keyframes are predicted from that solution's end by their IMU factors, the
-        flight up to there is solved warm-started, and so on; the result then goes
-        through the whole-flight solve like the plain initialisation, and the two
-        solutions' costs (each with gravity and the measurement factors at its own
-        positions) decide. None: the plain initialisation alone. About twice the solve
-        time; measured gains and losses: docs/fgo-error-model.md, "Batch
-        initialisation".
-    batch_stage_iterations : int
-        Levenberg-Marquardt iterations per growing-window stage (``batch_stage_s``).
     """
 
     calibration: Calibration
@@ -625,8 +612,6 @@ class FactorGraphConfig:
     batch_refresh_min_shift_m: float = 200.0
     batch_velocity_tol_mps: float | None = 0.25
     batch_scaling: Literal["marquardt", "identity"] = "identity"
-    batch_stage_s: float | None = None
-    batch_stage_iterations: int = 20
 
     def __post_init__(self) -> None:
         if self.calibration not in CALIBRATIONS:
