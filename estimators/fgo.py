@@ -39,7 +39,8 @@ cached for the final layer builder fed as estimates leave the window. It comes f
 :class:`ConsistentMarginals` (the flight so far linearised at one point: the window at the
 estimate, the past at its final estimates), not from the smoother's Bayes tree, whose
 linearisation point and marginalisation prior make the weakly observed directions look
-observed (``FactorGraphConfig.live_covariance``). The same joint gives the flight
+observed (decision 0004: median NEES 18.5 and 18 % coverage from iSAM2's marginal against
+7.1 and 42 % from the consistent one on the same estimates). The same joint gives the flight
 constants' marginal, which the live consistency guard (:class:`LiveGuard`,
 ``LayerConfig.live_guard``, docs/live-smoother.md) tests: a constant that moves more than
 the information gained allows flags the layer and every later one ``unusable`` and
@@ -505,8 +506,8 @@ class _FixedLag:
         self.last_error = ""
         self._phase_s: float | None = None
         self._n_updates = 0
-        self.cov = (ConsistentMarginals(self.b.global_keys())
-                    if self.cfg.live_covariance == "consistent" and publish else None)
+        # the layer covariances (only for a smoother that publishes its layers)
+        self.cov = ConsistentMarginals(self.b.global_keys()) if publish else None
         self._cov_s = 0.0
         gcfg = self.cfg.layer.live_guard
         self.guard = (LiveGuard(gcfg) if gcfg.enabled and self.cov is not None
@@ -680,27 +681,14 @@ class _FixedLag:
         if not kfs:
             return None
         sel = _select(kfs, self.cfg.covariance_keys_per_layer)
-        kv = gtsam.KeyVector()
-        for kf in sel:
-            kv.append(kf.v)
         gkeys = ([k for k in self.b.global_keys() if est.exists(k)]
                  if self.guard is not None else [])
+        if self.cov is None:
+            return None
         try:
-            if self.cov is not None:
-                t0 = time.perf_counter()
-                joint = self.cov.joint([kf.v for kf in sel] + gkeys, est)
-                self._cov_s += time.perf_counter() - t0
-            elif self.kind == "incremental":
-                joint = np.asarray(self.smoother.getISAM2().jointMarginalCovariance(kv)
-                                   .fullMatrix())
-            else:
-                factors = self.smoother.getFactors()
-                g = gtsam.NonlinearFactorGraph()
-                for i in range(factors.size()):
-                    f = factors.at(i)
-                    if f is not None:
-                        g.add(f)
-                joint = QrMarginals(g, est).joint([kf.v for kf in sel])
+            t0 = time.perf_counter()
+            joint = self.cov.joint([kf.v for kf in sel] + gkeys, est)
+            self._cov_s += time.perf_counter() - t0
         except (RuntimeError, IndexError, ValueError):
             return None
         rows = [_n_rows(self.b.origin, np.asarray(est.atPose3(kf.x).translation()))[0]
@@ -874,7 +862,7 @@ class _Batch:
         # costs no separate convergence tail)
         iters = trials = refreshes = 0
 
-        scaling = self.cfg.batch_scaling
+        scaling = "identity"  # from the live estimates, near the solution: full steps
 
         def solver(lam: float = 1e-4) -> LevenbergMarquardt:
             return LevenbergMarquardt(self._split_graph(), ordering=ordering,

@@ -72,8 +72,8 @@ Factors
   ellipsoidal height of ``p_t``. Sigma from :func:`~inswind.estimators.factors.
   pressure_height_sigma_m` with the suite's barometer noise and offset.
 * **Magnetometer** (:func:`~inswind.estimators.factors.magnetometer_error`): the frame's
-  samples de-rotated to the keyframe's body frame with the gyro increments and averaged
-  (``mag_average_samples``), against the WMM field at the estimated position, linearised
+  samples de-rotated to the keyframe's body frame with the gyro increments and averaged,
+  against the WMM field at the estimated position, linearised
   there in position (``mag_field_gradient``: ``b_t + G (p_t - p_0)``, ``G = d b_t / d p_t``
   the local level's rotation with position plus the field's own gradient); optional
   hard-iron and field-model-error variables. It constrains 2 of 3 attitude DOF.
@@ -447,8 +447,6 @@ class FactorGraphConfig:
         component.
     mag_disturbance_t : float
         White 1-sigma per keyframe and axis for the sonde's own fields (T, assumed).
-    mag_average_samples : bool
-        Average the frame's magnetometer samples (de-rotated) instead of the last one.
     field_model : {"wmm", "launch_site"}
         ``wmm``: WMM2025 at the estimated position (real flights). ``launch_site``: the
         launch-site WMM field held constant in the local-level frame at the sonde,
@@ -487,21 +485,6 @@ class FactorGraphConfig:
     layer, launch : LayerConfig, LaunchConfig
     covariance_keys_per_layer : int
         Velocity keys spread through a layer for its mean covariance.
-    live_covariance : {"consistent", "isam2"}
-        Fixed-lag: where the layer covariance comes from. ``"consistent"``: the QR joint
-        marginal of the flight so far linearised at one point, the current estimate in the
-        window and each earlier keyframe's final estimate (the past folded into a prior
-        as it leaves the window, :class:`~inswind.estimators.fgo.ConsistentMarginals`).
-        ``"isam2"``: the smoother's own joint marginal, at its linearisation point and with
-        its marginalisation prior. Measured (``short``, seeds 1-6, layers below 150 m/s):
-        median NEES 18.5, coverage 18 % with ``"isam2"``, 7.1 and 42 % with
-        ``"consistent"`` (same estimates; the batch: 5.2, 53 %). The smoother's
-        linearisation point is far from its estimate (IMU-factor chi-square 1e8-1e11
-        there against 1e1 at the window's optimum) and its marginalisation prior keeps
-        the information of those points, so the weakly observed direction (tilt about
-        the field vector, east velocity) looks observed: on seed 4 without
-        marginalisation (``lag_s`` 1200 s) layer 7's east sigma is 17 m/s from iSAM2
-        against 53 m/s from QR on the same factors at the estimate.
     relinearize_threshold : float
         ISAM2 relinearisation threshold (fixed-lag) of the rotation (rad), the biases
         (m/s^2, rad/s) and the magnetic globals.
@@ -547,12 +530,6 @@ class FactorGraphConfig:
     batch_refresh_min_shift_m : float
         Position change (m) that makes a refresh worth its solve (200 m tilts gravity by
         31 urad, 0.3 mm/s^2).
-    batch_scaling : {"identity", "marquardt"}
-        Levenberg-Marquardt damping of the whole-flight solve: ``lambda I`` or
-        Marquardt's ``lambda diag(J^T J)`` (:func:`~inswind.estimators.fgo.
-        solve_levenberg_marquardt`). The solve starts at the live smoother's estimates
-        (``_Batch._initialise``), near the solution, where identity damping takes full
-        Gauss-Newton steps.
     batch_velocity_tol_mps : float or None
         The whole-flight solve also stops once an accepted step at the damping floor
         moves no velocity by more than this (m/s); None: error decrease only.
@@ -582,7 +559,6 @@ class FactorGraphConfig:
     mag_field_gradient: bool = True
     field_model_sigma_t: float = 150e-9
     mag_disturbance_t: float = 100e-9
-    mag_average_samples: bool = True
     field_model: Literal["wmm", "launch_site"] = "wmm"
     baro_model_floor_m: float = 1.0
     baro_model_frac: float = 2e-3
@@ -601,7 +577,6 @@ class FactorGraphConfig:
     layer: LayerConfig = field(default_factory=LayerConfig)
     launch: LaunchConfig = field(default_factory=LaunchConfig)
     covariance_keys_per_layer: int = 5
-    live_covariance: Literal["consistent", "isam2"] = "consistent"
     relinearize_threshold: float = 0.05
     relinearize_skip: int = 10
     relinearize_position_m: float = 1000.0
@@ -611,7 +586,6 @@ class FactorGraphConfig:
     batch_refresh_passes: int = 1
     batch_refresh_min_shift_m: float = 200.0
     batch_velocity_tol_mps: float | None = 0.25
-    batch_scaling: Literal["marquardt", "identity"] = "identity"
 
     def __post_init__(self) -> None:
         if self.calibration not in CALIBRATIONS:
@@ -619,9 +593,6 @@ class FactorGraphConfig:
                              f"got {self.calibration!r}")
         if self.mode not in ("fixed_lag", "batch"):
             raise ValueError(f"mode must be 'fixed_lag' or 'batch', got {self.mode!r}")
-        if self.batch_scaling not in ("marquardt", "identity"):
-            raise ValueError(f"batch_scaling must be 'marquardt' or 'identity', "
-                             f"got {self.batch_scaling!r}")
         if not 0.0 < self.keyframe_rate_hz <= 1.0:
             raise ValueError("keyframe_rate_hz must be in (0, 1] (frames are 1 Hz)")
         if not self.prelaunch_keyframe_s >= 1.0:
@@ -640,9 +611,6 @@ class FactorGraphConfig:
         if unknown:
             raise ValueError(f"unknown measurements {unknown}; known: "
                              f"{sorted(MEASUREMENT_FACTORIES)}")
-        if self.live_covariance not in ("consistent", "isam2"):
-            raise ValueError(f"live_covariance must be 'consistent' or 'isam2', got "
-                             f"{self.live_covariance!r}")
         if self.covariance_keys_per_layer < 1:
             raise ValueError("covariance_keys_per_layer must be >= 1")
         if self.baro_factor not in ("linearised", "exact"):
@@ -1051,7 +1019,7 @@ def field_gradient(field: FieldCache, p_t: FloatArray, step_m: float = 5000.0) -
 @register_measurement("mag")
 def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     cfg, noise, kf = ctx.config, ctx.noise, ctx.keyframe
-    m_b, M, n = mean_magnetometer(ctx.frame, cfg.mag_average_samples)
+    m_b, M, n = mean_magnetometer(ctx.frame, True)
     ax = MAG_AXIS_ERROR_KEY if _estimates_mag_axis_error(cfg) else None
     axis_white = 0.0 if ax is not None else noise.mag_axis_error_t
     sigma = math.sqrt(noise.mag_sample_sigma_t**2 / n + axis_white**2
@@ -1477,7 +1445,7 @@ class GraphBuilder:
         f_b = dv.sum(axis=0) / T
         theta, gamma = level_alignment(f_b)
         b0 = geomagnetic.geomagnetic_field(lat0, lon0, st.h_m, year)
-        m_b, _, _ = mean_magnetometer(frame, cfg.mag_average_samples)
+        m_b, _, _ = mean_magnetometer(frame, True)
         psi = compass_psi(m_b, theta, gamma, b0.declination_rad)
         C_tb = np.asarray(C_nb_from_euler(psi, theta, gamma))
         self._last_acc = f_b

@@ -181,7 +181,8 @@ class LevenbergMarquardt:
     magnitude (attitude from gravity and field vs horizontal position from the IMU chain
     alone). Identity damping freezes the weakly observed directions: good when the
     initial values are good there (measured: navigation grade, noise-free flights), bad
-    when they are far off (uncalibrated MEMS: see ``FactorGraphConfig.batch_scaling``).
+    when they are far off (uncalibrated MEMS from open-loop predictions; the factor graph's
+    batch starts at the live smoother's estimates and uses identity damping, decision 0102).
     A floor on ``lambda`` matters: along the nearly unobservable horizontal position an
     undamped Gauss-Newton step couples through the rotation and fails. A run stops when
     the error decrease is below ``rel_tol * error + abs_tol`` or, with
