@@ -198,8 +198,14 @@ def test_queries_during_and_after_flight(endpoint: str, tmp_path: Path) -> None:
                 break
             threading.Event().wait(0.1)
         assert final is not None and final.finished and len(final.layers) == 6
-        diag, = ps.get(keys.diag_key("qry"), timeout=10)
-        d = DIAG_DECODER.decode(diag.ok.payload.to_bytes())
+        # the final profile is published, then the flight is marked finished and counted
+        # (the same finish job): poll the diagnostics for the count
+        for _ in range(50):
+            diag, = ps.get(keys.diag_key("qry"), timeout=10)
+            d = DIAG_DECODER.decode(diag.ok.payload.to_bytes())
+            if d.sessions_finished == 1:
+                break
+            threading.Event().wait(0.1)
         assert d.frames_accepted == 60 and d.sessions_finished == 1
     # a restarted service answers for the finished flight from disk
     with WindService(_config(tmp_path, "qry"), zenoh_config=client_config(endpoint),
