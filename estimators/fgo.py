@@ -862,12 +862,12 @@ class _Batch:
         # costs no separate convergence tail)
         iters = trials = refreshes = 0
 
-        scaling = "identity"  # from the live estimates, near the solution: full steps
-
         def solver(lam: float = 1e-4) -> LevenbergMarquardt:
             return LevenbergMarquardt(self._split_graph(), ordering=ordering,
                                       velocity_tol_mps=self.cfg.batch_velocity_tol_mps,
-                                      scaling=scaling, lambda_initial=lam)
+                                      # from the live estimates, near the solution:
+                                      # identity damping takes full Gauss-Newton steps
+                                      scaling="identity", lambda_initial=lam)
 
         def solve(lm: LevenbergMarquardt, est_: gtsam.Values, n: int) -> gtsam.Values:
             nonlocal iters, trials
