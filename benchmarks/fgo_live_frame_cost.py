@@ -7,7 +7,7 @@ Pushes a recorded flight frame by frame through ``FactorGraphEstimator(mode="fix
 and splits the per-frame wall time (median, p99) into the frames that complete a layer
 (they take the layer's joint marginal, ``ConsistentMarginals.joint``, and the live guard's
 test) and all the others; it also times ``ConsistentMarginals.joint`` itself, split into
-linearising the window and the QR marginal (the same steps, timed from outside).
+linearising the window (``linearised``) and the QR marginal (``marginal_of``).
 """
 
 from __future__ import annotations
@@ -28,27 +28,11 @@ _T = {"linearise_s": 0.0, "marginal_s": 0.0, "calls": 0}
 
 def _timed_joint(self: marginals.ConsistentMarginals, keys: list[int],
                  estimate: gtsam.Values) -> np.ndarray:
-    """``ConsistentMarginals.joint`` with its two steps timed (same computation)."""
+    """``ConsistentMarginals.joint`` with its two steps timed (the same calls)."""
     t0 = time.perf_counter()
-    values = gtsam.Values(self._lin)  # noqa: SLF001 (diagnostic)
-    graph = gtsam.NonlinearFactorGraph()
-    missing: set[int] = set()
-    for f, ks in self._pending:  # noqa: SLF001
-        missing.update(k for k in ks if not values.exists(k))
-        graph.add(f)
-    if missing:
-        values.insert(estimate.extract(sorted(missing)))
-    lin = graph.linearize(values)
-    for pf in self._prior:  # noqa: SLF001
-        lin.push_back(pf)
+    lin = self.linearised(estimate)
     t1 = time.perf_counter()
-    kv = gtsam.KeyVector()
-    order = gtsam.Ordering()
-    for k in keys:
-        kv.append(int(k))
-        order.push_back(int(k))
-    A, _ = lin.marginal(kv, gtsam.EliminateQR).jacobian(order)
-    out = np.asarray(np.linalg.inv(A.T @ A))
+    out = self.marginal_of(lin, keys)
     _T["linearise_s"] += t1 - t0
     _T["marginal_s"] += time.perf_counter() - t1
     _T["calls"] += 1

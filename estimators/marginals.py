@@ -155,10 +155,15 @@ class ConsistentMarginals:
 
     def joint(self, keys: list[int], estimate: gtsam.Values) -> FloatArray:
         """Joint covariance of ``keys`` (blocks in that order): window factors linearised
-        at ``estimate``, the prior at its own (final) point; the other variables
-        eliminated by QR (``GaussianFactorGraph.marginal``), the keys' information
-        inverted (measured: equal to the whole graph's QR marginals at the same values to
-        5e-10 relative, ~6 ms per layer)."""
+        at ``estimate``, the prior at its own (final) point (:meth:`linearised`); the
+        other variables eliminated by QR and the keys' information inverted
+        (:meth:`marginal_of`; measured: equal to the whole graph's QR marginals at the
+        same values to 5e-10 relative, ~6 ms per layer)."""
+        return self.marginal_of(self.linearised(estimate), keys)
+
+    def linearised(self, estimate: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """The flight so far as one linear system: the window's factors linearised at
+        ``estimate`` (the folded keys at their own points), plus the folded prior."""
         values = gtsam.Values(self._lin)
         graph = gtsam.NonlinearFactorGraph()
         missing: set[int] = set()
@@ -170,6 +175,13 @@ class ConsistentMarginals:
         lin = graph.linearize(values)
         for pf in self._prior:  # linear already, at self._lin (= values on its keys)
             lin.push_back(pf)
+        return lin
+
+    @staticmethod
+    def marginal_of(lin: gtsam.GaussianFactorGraph, keys: list[int]) -> FloatArray:
+        """Joint covariance of ``keys`` in the linear system ``lin``: the other variables
+        eliminated by QR (``GaussianFactorGraph.marginal``), the keys' information
+        ``A^T A`` inverted."""
         kv = gtsam.KeyVector()
         order = gtsam.Ordering()
         for k in keys:
