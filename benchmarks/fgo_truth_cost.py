@@ -37,9 +37,16 @@ from collections import defaultdict
 import gtsam
 import numpy as np
 
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, _C_tn
-from inswind.estimators.graph import IMU_AXIS_KEY, B, V, X
-from inswind.estimators.levenberg_marquardt import (
+from inswind.estimators.fgo import (
+    IMU_AXIS_KEY,
+    B,
+    FactorGraphConfig,
+    FactorGraphEstimator,
+    V,
+    X,
+    _C_tn,
+)
+from inswind.estimators.fgo.solver.levenberg_marquardt import (
     LevenbergMarquardt,
     keyframe_dissection_ordering,
 )
@@ -119,7 +126,7 @@ def main() -> None:
     ap.add_argument("--consistency-only", action="store_true",
                     help="print the solution's cost per factor kind as solved, with gravity "
                          "re-evaluated at its positions, and with every position-dependent "
-                         "term re-evaluated there (_Batch._refresh); then stop")
+                         "term re-evaluated there (BatchEngine._refresh); then stop")
     a = ap.parse_args()
     over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.set)}
 

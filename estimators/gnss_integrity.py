@@ -391,7 +391,7 @@ def screen_gnss(builder: Any, frame: TelemetryFrame, kf: Any, p_t_pred: FloatArr
                 h_baro_m: float) -> TelemetryFrame:
     """The frame as the factor graph should see it: its GNSS fix screened.
 
-    Called by :class:`~inswind.estimators.graph.GraphBuilder` where the measurement
+    Called by :class:`~inswind.estimators.fgo.builder.GraphBuilder` where the measurement
     factors of a keyframe are made. The builder's monitor (created on the first call,
     ``builder.gnss_monitor``) tests the fix against its history, the pressure height
     ``h_baro_m`` (ellipsoidal, m) and the INS-predicted velocity of the post-launch

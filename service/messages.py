@@ -72,10 +72,11 @@ class Status(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 #: Diagnostics entries of the estimators that measure wall-clock time (they differ run
 #: to run for the same frames): kept out of profile payloads, reported in ServiceDiag.
 WALL_CLOCK_DIAGNOSTICS = frozenset({
-    # fgo, fixed-lag smoother (estimators/fgo.py, _FixedLag.diagnostics)
+    # fgo, fixed-lag smoother (estimators/fgo/live.py, FixedLagEngine.diagnostics)
     "update_ms_median", "update_ms_p99", "update_ms_max", "update_s_total",
     "covariance_s_total",
-    # fgo, whole-flight batch (estimators/fgo.py, _Batch.finish)
+    # fgo, whole-flight batch (estimators/fgo/batch.py, BatchEngine.finish;
+    # estimators/fgo/estimator.py adds the layers)
     "batch_init_s", "batch_solve_s", "batch_marginals_s", "batch_layers_s", "batch_total_s",
 })
 

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from inswind.contract.telemetry import SCHEMA_VERSION, ImuBlock, Station, TelemetryFrame
-from inswind.estimators import factors as fac
-from inswind.estimators.graph import AdaptiveNoise, mean_magnetometer
+from inswind.estimators.fgo import factors as fac
+from inswind.estimators.fgo.measurements import AdaptiveNoise, mean_magnetometer
 from inswind.models import atmosphere, earth
 
 LAT0, LON0 = math.radians(32.0), math.radians(118.8)
@@ -389,7 +389,7 @@ def test_adaptive_noise_scale() -> None:
 
 
 def test_fast_gravity_matches_earth_module() -> None:
-    from inswind.estimators.graph import FactorGraphConfig, GraphBuilder
+    from inswind.estimators.fgo import FactorGraphConfig, GraphBuilder
 
     b = GraphBuilder(FactorGraphConfig(calibration="none"))
     b.origin = ORIGIN
@@ -406,11 +406,11 @@ def test_fast_gravity_matches_earth_module() -> None:
 @pytest.mark.parametrize("robust", [None, "huber", "cauchy"])
 @pytest.mark.parametrize("constants", ["both", "hard_iron", "field_error", "none"])
 def test_magnetometer_block_equals_gtsam_linearisation(robust, constants) -> None:
-    """The vectorised block (``estimators/mag_block.py``) against GTSAM's own
+    """The vectorised block (``estimators/fgo/mag_block.py``) against GTSAM's own
     linearisation and error of the same custom factors, far from their minimum (the
     robust kernels' outer branches active): whitened Jacobian, right-hand side, error,
     unwhitened residuals."""
-    from inswind.estimators.mag_block import MagnetometerBlock, MagnetometerParams, SplitGraph
+    from inswind.estimators.fgo.mag_block import MagnetometerBlock, MagnetometerParams, SplitGraph
 
     rng = np.random.default_rng(2)
     hi_key = 900 if constants in ("both", "hard_iron") else None

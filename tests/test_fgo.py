@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from inswind.contract.telemetry import SCHEMA_VERSION, ImuBlock, Station, TelemetryFrame
-from inswind.estimators import graph as graph_mod
+from inswind.estimators import fgo as graph_mod
 from inswind.estimators.base import FlightProfile, StreamingWindEstimator
 from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
 from inswind.models import atmosphere, earth, geomagnetic, sensors
@@ -531,7 +531,7 @@ def test_levenberg_marquardt_resumed_reaches_closed_form(scaling) -> None:
     """A solve stopped after one iteration and continued by the same solver (its damping
     and scaling kept) reaches the closed-form solution, and the continued run starts
     from the first run's error."""
-    from inswind.estimators.levenberg_marquardt import LevenbergMarquardt
+    from inswind.estimators.fgo.solver.levenberg_marquardt import LevenbergMarquardt
 
     g, init, truth, v = _lm_problem()
     lm = LevenbergMarquardt(g, rel_tol=1e-12, abs_tol=1e-14, scaling=scaling)
@@ -551,7 +551,7 @@ def test_keyframe_dissection_ordering_solves_a_chain_exactly() -> None:
     least-squares solution."""
     import gtsam
 
-    from inswind.estimators.levenberg_marquardt import keyframe_dissection_ordering
+    from inswind.estimators.fgo.solver.levenberg_marquardt import keyframe_dissection_ordering
 
     rng = np.random.default_rng(3)
     n = 37
@@ -686,7 +686,7 @@ def test_sensor_noise_takes_the_calibrations_residuals() -> None:
     L3G4200D's turn-on bias 15 deg/s (none) or 0.5 deg/s (factory) beside its in-run and
     temperature terms, its axis-error prior 1 % (none) or 0.1 % (factory) on the diagonal,
     no axis-error variable once ground calibrated."""
-    from inswind.estimators.graph import IMU_AXIS_KEY, GraphBuilder, SensorNoise
+    from inswind.estimators.fgo import IMU_AXIS_KEY, GraphBuilder, SensorNoise
 
     paper = sensors.PRESETS["paper"]
     g = paper.gyro

@@ -32,7 +32,7 @@ from inswind.scenarios.simulate import simulate_scenario
 # a prior-only graph: its least-squares solution is the prior means (closed form)
 _LM_CHILD = textwrap.dedent("""
     import gtsam, numpy as np
-    from inswind.estimators.levenberg_marquardt import solve_levenberg_marquardt
+    from inswind.estimators.fgo.solver.levenberg_marquardt import solve_levenberg_marquardt
     g, h, x = gtsam.symbol("g", 0), gtsam.symbol("h", 0), gtsam.symbol("x", 0)
     m_g = np.linspace(-1.0, 1.0, 18)          # an 18-entry vector variable
     m_h = np.array([2.0, -3.0, 0.5])

@@ -11,8 +11,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from inswind.estimators import factors as fac
-from inswind.estimators.graph import (
+from inswind.estimators.fgo import (
     IMU_AXIS_KEY,
     IMU_TEMPCO_KEY,
     B,
@@ -20,6 +19,7 @@ from inswind.estimators.graph import (
     GraphBuilder,
     SensorNoise,
 )
+from inswind.estimators.fgo import factors as fac
 from inswind.models.sensors import get_suite
 
 

@@ -18,9 +18,9 @@ import gtsam
 import numpy as np
 import pytest
 
-from inswind.estimators import factors as fac
-from inswind.estimators.graph import FieldCache, field_gradient
+from inswind.estimators.fgo import factors as fac
 from inswind.models import earth
+from inswind.models.field_cache import FieldCache, field_gradient
 
 LAT0, LON0, H0 = math.radians(32.0), math.radians(118.8), 10.0
 ORIGIN = fac.TangentOrigin.from_geodetic(LAT0, LON0, H0)
@@ -144,10 +144,10 @@ def test_position_error_moves_the_position_not_the_attitude() -> None:
 
 @pytest.mark.parametrize("robust", [None, "huber"])
 def test_magnetometer_block_with_gradient_equals_gtsam_linearisation(robust) -> None:
-    """The batch's vectorised block (``estimators/mag_block.py``) with the field gradient
+    """The batch's vectorised block (``estimators/fgo/mag_block.py``) with the field gradient
     against GTSAM's linearisation of the same custom factors: residuals, error, whitened
     Jacobian and right-hand side."""
-    from inswind.estimators.mag_block import MagnetometerBlock, MagnetometerParams, SplitGraph
+    from inswind.estimators.fgo.mag_block import MagnetometerBlock, MagnetometerParams, SplitGraph
 
     rng = np.random.default_rng(5)
     v = gtsam.Values()

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from inswind.estimators.fgo import LiveGuard, _chi2_quantile, _mahalanobis, _regression
+from inswind.estimators.fgo.guard import LiveGuard, _chi2_quantile, _mahalanobis, _regression
 from inswind.estimators.layers import LayerBuilder, LayerConfig, LiveGuardConfig
 
 
@@ -148,8 +148,7 @@ def _run_synthetic(corrupt_at_s: float | None):
     import gtsam
     from test_fgo import synthetic_flight
 
-    from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
-    from inswind.estimators.graph import FIELD_ERROR_KEY
+    from inswind.estimators.fgo import FIELD_ERROR_KEY, FactorGraphConfig, FactorGraphEstimator
 
     frames, _, release_ns = synthetic_flight(static_s=120, ascent_s=600)
     cfg = FactorGraphConfig(calibration="ground_calibrated", sensor_suite="navigation",

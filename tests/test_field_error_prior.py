@@ -16,13 +16,8 @@ import gtsam
 import numpy as np
 import pytest
 
-from inswind.estimators.fgo import FactorGraphConfig
-from inswind.estimators.graph import (
-    FIELD_ERROR_KEY,
-    GraphBuilder,
-    SensorNoise,
-    field_error_magnitude_only,
-)
+from inswind.estimators.fgo import FIELD_ERROR_KEY, FactorGraphConfig, GraphBuilder, SensorNoise
+from inswind.estimators.fgo.measurements import field_error_magnitude_only
 from inswind.models import sensors
 
 

@@ -124,9 +124,9 @@ def test_model_instance_and_default_cache() -> None:
 
 def test_interpolated_field_cache_matches_direct_wmm() -> None:
     # the factor graph's lattice interpolation against direct WMM evaluation: the bound
-    # is far below any magnetometer's noise (graph.FieldCache: 0.05 nT measured)
-    from inswind.estimators import factors as fac
-    from inswind.estimators.graph import FieldCache
+    # is far below any magnetometer's noise (models.field_cache.FieldCache: 0.05 nT measured)
+    from inswind.estimators.fgo import factors as fac
+    from inswind.models.field_cache import FieldCache
 
     lat0, lon0, year = 32.0 * DEG, 118.8 * DEG, 2026.9
     origin = fac.TangentOrigin.from_geodetic(lat0, lon0, 10.0)
@@ -146,8 +146,8 @@ def test_interpolated_field_cache_matches_direct_wmm() -> None:
 
 
 def test_field_cache_far_from_the_site_is_direct_wmm_and_stays_bounded() -> None:
-    from inswind.estimators import factors as fac
-    from inswind.estimators.graph import FieldCache
+    from inswind.estimators.fgo import factors as fac
+    from inswind.models.field_cache import FieldCache
 
     lat0, lon0, year = 52.2 * DEG, 14.1 * DEG, 2026.9
     origin = fac.TangentOrigin.from_geodetic(lat0, lon0, 150.0)

@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 
 from inswind.contract.telemetry import FrameRejected, decode_frame, encode_frame, validate_frame
-from inswind.estimators import factors as fac
-from inswind.estimators.graph import (
+from inswind.estimators.fgo import (
     IMU_AXIS_KEY,
     IMU_TEMPCO_KEY,
     FactorGraphConfig,
     GraphBuilder,
     SensorNoise,
 )
+from inswind.estimators.fgo import factors as fac
 from inswind.models import atmosphere
 from inswind.models.sensors import DEG_RAD, MG_MPS2, get_suite
 from inswind.scenarios.simulate import (

@@ -18,7 +18,7 @@ Pressure
 Geopotential height above mean sea level
     The estimators integrate the hypsometric equation from a base of
     ``geometric_to_geopotential(h_ell)``, the station's *ellipsoidal* height
-    (:mod:`inswind.estimators.raw_ins`, :mod:`inswind.estimators.graph`). Mean sea level
+    (:mod:`inswind.estimators.raw_ins`, :mod:`inswind.estimators.fgo.builder`). Mean sea level
     is the geoid, so every height is shifted by the difference of the two bases::
 
         z_msl = z_est - Z(h_ell) + Z(h_ell - N),     Z(h) = r0 h / (r0 + h)

@@ -12,8 +12,8 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from inswind.estimators.levenberg_marquardt import keyframe_dissection_ordering
-from inswind.estimators.mag_block import SplitGraph
+from inswind.estimators.fgo.mag_block import SplitGraph
+from inswind.estimators.fgo.solver.levenberg_marquardt import keyframe_dissection_ordering
 
 __all__ = ["ConsistentMarginals", "QrMarginals"]
 
@@ -24,7 +24,7 @@ class QrMarginals:
     """Joint marginal covariances of a nonlinear graph at a solution, by QR.
 
     The graph (a ``NonlinearFactorGraph`` or a :class:`SplitGraph`) is linearised from
-    Python (no callback copies, see :mod:`inswind.estimators.levenberg_marquardt`) and
+    Python (no callback copies, see :mod:`inswind.estimators.fgo.solver.levenberg_marquardt`) and
     eliminated once by multifrontal QR in the keyframe chain's nested-dissection order
     (:func:`keyframe_dissection_ordering`; GTSAM's ``Marginals`` uses Cholesky, which
     fails on the INS's nearly unobservable horizontal position). :meth:`joint` takes

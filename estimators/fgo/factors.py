@@ -20,7 +20,7 @@ Models (``z = h(x) + v``)
 -------------------------
 Pressure height (:func:`pressure_height_error`)::
 
-    h_meas = h(p, T)         ellipsoidal height from the hypsometric equation (graph.py)
+    h_meas = h(p, T)         ellipsoidal height from the hypsometric equation (builder.py)
     e      = h_ell(p_t) - h_meas,      v ~ N(0, sigma_h^2)
 
 ``h_ell(p_t)`` is the exact WGS-84 ellipsoidal height of the tangent-frame point ``p_t``
@@ -38,7 +38,7 @@ position, ``db_t`` an optional constant error of the model field (a variable wit
 of the model's stated uncertainty: a declination error is a *bias*, which white noise
 per keyframe would wrongly average away), ``b_hi`` an optional constant hard-iron bias in
 the body frame (a variable) and ``M`` the mean body rotation that the averaging of the
-frame's samples applied to it (identity for one sample; see ``graph.py``). The field
+frame's samples applied to it (identity for one sample; see ``builder.py``). The field
 direction constrains only 2 of the 3 attitude angles: a rotation about ``b_t`` leaves
 ``C_tb^T b_t`` unchanged; the third comes from gravity through the IMU factors (tilt) and
 their combination over a spinning flight.

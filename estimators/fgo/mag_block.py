@@ -1,7 +1,7 @@
 """Many magnetometer factors linearised at once (numpy), for the whole-flight batch solve.
 
 The batch graph holds one magnetometer factor per keyframe
-(:func:`inswind.estimators.factors.magnetometer_error`), each a GTSAM ``CustomFactor``
+(:func:`inswind.estimators.fgo.factors.magnetometer_error`), each a GTSAM ``CustomFactor``
 whose every evaluation is a Python call (~15 us with GTSAM's own overhead; 3600 of them
 were ~65 ms of each 100 ms whole-flight linearisation). :class:`MagnetometerBlock`
 evaluates them all with array operations and builds the same whitened Gaussian factors
@@ -33,7 +33,7 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-from inswind.estimators.factors import RobustKernel
+from inswind.estimators.fgo.factors import RobustKernel
 
 __all__ = ["MagnetometerBlock", "MagnetometerParams", "SplitGraph"]
 
@@ -44,7 +44,7 @@ _CAUCHY_K = 2.385
 
 @dataclass(frozen=True)
 class MagnetometerParams:
-    """One magnetometer factor's measurement, as :func:`~inswind.estimators.factors.
+    """One magnetometer factor's measurement, as :func:`~inswind.estimators.fgo.factors.
     make_magnetometer_factor` was given it (without the axis-error variable)."""
 
     pose_key: int
@@ -163,8 +163,9 @@ class MagnetometerBlock:
 
 class SplitGraph:
     """A nonlinear graph ``rest`` plus a :class:`MagnetometerBlock`, behind the
-    ``linearize`` / ``error`` calls of :func:`inswind.estimators.fgo.
-    solve_levenberg_marquardt` (same system as the graph holding the block's factors)."""
+    ``linearize`` / ``error`` calls of :func:`inswind.estimators.fgo.solver.
+    levenberg_marquardt.solve_levenberg_marquardt` (same system as the graph holding the
+    block's factors)."""
 
     def __init__(self, rest: gtsam.NonlinearFactorGraph, block: MagnetometerBlock) -> None:
         self.rest = rest

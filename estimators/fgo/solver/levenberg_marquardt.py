@@ -38,7 +38,7 @@ FloatArray = NDArray[np.float64]
 
 class NonlinearSystem(Protocol):
     """What the solver calls: a ``gtsam.NonlinearFactorGraph`` or a
-    :class:`~inswind.estimators.mag_block.SplitGraph`."""
+    :class:`~inswind.estimators.fgo.mag_block.SplitGraph`."""
 
     def linearize(self, values: gtsam.Values) -> gtsam.GaussianFactorGraph: ...
 
@@ -199,7 +199,7 @@ class LevenbergMarquardt:
     make every step's system positive definite, and measured on the paper-part hour the
     Cholesky steps equal the QR steps to 6e-8 m / 3e-9 m/s at ``lambda = 1e-3`` (3.5e-5
     m/s at ``1e-7``) in 150 instead of 220 ms. Undamped (the marginals), Cholesky fails
-    on these graphs: :class:`~inswind.estimators.fgo.QrMarginals` stays QR.
+    on these graphs: :class:`~inswind.estimators.fgo.solver.marginals.QrMarginals` stays QR.
 
     The system may not change between runs (re-made factors need a new solver): ``D``
     and the error of the last solution are kept.

@@ -1,0 +1,277 @@
+"""The batch engine: the whole flight's graph solved once, at the end of the flight.
+
+``add`` buffers the increments and runs the live fixed-lag smoother on them, publishing
+nothing, whose final estimate of each keyframe (adaptive sigmas updated causally as
+live) is the initial value; ``finish`` solves the whole flight from there with
+Levenberg-Marquardt (:mod:`inswind.estimators.fgo.solver.levenberg_marquardt`),
+re-evaluates gravity and the model field at the solution when positions moved more than
+``batch_refresh_min_shift_m``, continues the solve, and gives every layer a covariance
+from the joint marginals (QR, :class:`~inswind.estimators.fgo.solver.marginals.
+QrMarginals`): GTSAM's Cholesky declares the undamped system indeterminate once a
+marginal information drops below its absolute pivot threshold, which the horizontal
+position of an INS-only flight does after minutes.
+"""
+
+from __future__ import annotations
+
+import time
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from inswind.estimators.fgo.builder import GraphBuilder
+from inswind.estimators.fgo.config import FactorGraphConfig
+from inswind.estimators.fgo.engine import (
+    EngineUpdate,
+    KeyframeState,
+    en_rows_at,
+    mean_cov,
+    select_keyframes,
+)
+from inswind.estimators.fgo.keys import X
+from inswind.estimators.fgo.live import FixedLagEngine
+from inswind.estimators.fgo.mag_block import MagnetometerBlock, SplitGraph
+from inswind.estimators.fgo.records import GraphIncrement, Keyframe, MeasurementRecord
+from inswind.estimators.fgo.solver.levenberg_marquardt import (
+    LevenbergMarquardt,
+    keyframe_dissection_ordering,
+)
+from inswind.estimators.fgo.solver.marginals import QrMarginals
+
+__all__ = ["BatchEngine"]
+
+FloatArray = NDArray[np.float64]
+
+
+class BatchEngine:
+    """Batch engine (:class:`~inswind.estimators.fgo.engine.Engine`): buffers the whole
+    graph, solves it in :meth:`finish` and returns every post-launch keyframe's state."""
+
+    def __init__(self, config: FactorGraphConfig, builder: GraphBuilder) -> None:
+        self.cfg = config
+        self.b = builder
+        self.graph = gtsam.NonlinearFactorGraph()
+        self.values = gtsam.Values()
+        self.kfs: list[Keyframe] = []
+        self.records: list[tuple[int, MeasurementRecord]] = []  # (graph index, record)
+        self.imu: dict[int, tuple[gtsam.ImuFactor, gtsam.PreintegrationParams]] = {}
+        self.marginals: QrMarginals | None = None
+        self.result: gtsam.Values | None = None
+        self.stats: dict[str, float | int | str | None] = {}
+        # the initialiser (:meth:`_initialise`)
+        self.live: FixedLagEngine | None = FixedLagEngine(config, builder, publish=False)
+        self._live_fallbacks = 0
+        self._live_error = ""
+
+    def _add_factor(self, f: gtsam.NonlinearFactor) -> int:
+        self.graph.add(f)
+        return self.graph.size() - 1
+
+    def add(self, inc: GraphIncrement) -> EngineUpdate:
+        assert self.live is not None
+        self.live.add(inc)
+        self.live.settle()
+        for i in range(inc.factors.size()):
+            self._add_factor(inc.factors.at(i))
+        for r in inc.records:
+            self.records.append((self._add_factor(r.factor), r))
+        self.values.insert(inc.values)
+        if inc.keyframe is not None:
+            self.kfs.append(inc.keyframe)
+            if inc.imu is not None:
+                self.imu[inc.keyframe.index] = inc.imu
+        return EngineUpdate()
+
+    def settle(self, everything: bool = False) -> EngineUpdate:
+        """Nothing is final before :meth:`finish`."""
+        return EngineUpdate()
+
+    def layer_flagged(self, t0_ns: int, t1_ns: int) -> bool:
+        return False
+
+    # -- solve -------------------------------------------------------------------------------
+    def finish(self) -> EngineUpdate:
+        """Solve the whole flight; every post-launch keyframe's state is final."""
+        t_start = time.perf_counter()
+        inc = self.b.flush_pending()
+        for i in range(inc.factors.size()):
+            self._add_factor(inc.factors.at(i))
+        if not self.kfs:
+            return EngineUpdate()
+        est, p_eval = self._initialise()
+        t_init = time.perf_counter()
+        # elimination order: nested dissection of the keyframe chain, flight constants
+        # last (keyframe_dissection_ordering: 125 ms per step instead of COLAMD's 159 ms)
+        ordering = keyframe_dissection_ordering([int(k) for k in est.keys()])
+        # a few iterations bring the positions near the solution; gravity and the model
+        # field are then re-evaluated there and the same solve continues (one refresh
+        # costs no separate convergence tail)
+        iters = trials = refreshes = 0
+
+        def solver(lam: float = 1e-4) -> LevenbergMarquardt:
+            return LevenbergMarquardt(self._split_graph(), ordering=ordering,
+                                      velocity_tol_mps=self.cfg.batch_velocity_tol_mps,
+                                      # from the live estimates, near the solution:
+                                      # identity damping takes full Gauss-Newton steps
+                                      scaling="identity", lambda_initial=lam)
+
+        def solve(lm: LevenbergMarquardt, est_: gtsam.Values, n: int) -> gtsam.Values:
+            nonlocal iters, trials
+            out, info_ = lm.run(est_, n)
+            iters += int(info_["iterations"])
+            trials += int(info_["trials"])
+            self.stats["batch_qr_fallbacks"] = int(self.stats.get("batch_qr_fallbacks") or 0
+                                                   ) + int(info_["qr_fallbacks"])
+            self.stats["batch_error"] = info_["error"]
+            return out
+
+        def maybe_refresh(est_: gtsam.Values) -> bool:
+            nonlocal p_eval, refreshes
+            shift = max(float(np.linalg.norm(np.asarray(est_.atPose3(kf.x).translation())
+                                             - p_eval[kf.index])) for kf in self.kfs)
+            self.stats["batch_max_shift_m"] = shift
+            if refreshes >= self.cfg.batch_refresh_passes or (
+                    shift < self.cfg.batch_refresh_min_shift_m):
+                return False
+            p_eval = self._refresh(est_)
+            refreshes += 1
+            return True
+
+        # a refresh re-makes factors (a new system: a new solver); without one the same
+        # solver continues where it stopped (its damping and scaling kept)
+        lm = solver()
+        est = solve(lm, est, 3)       # positions near the solution,
+        if maybe_refresh(est):        # gravity and field re-evaluated there,
+            lm = solver(lm.lam)
+        est = solve(lm, est, self.cfg.batch_max_iterations)
+        if maybe_refresh(est):        # and once more if the solve still moved them
+            est = solve(solver(lm.lam), est, 5)
+        del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
+        t_solve = time.perf_counter()
+        self.result = est
+        # the marginals at the solution need every factor linearised there: the
+        # linearised pressure-height factors made at an earlier position (their row is
+        # the ellipsoid normal at that position, up to 0.3 mrad off the vertical at the
+        # solution, a horizontal information no sensor carries) are re-made at it; the
+        # magnetometer factors and gravity were made within batch_refresh_min_shift_m of
+        # it (docs/decisions/0014-fgo-package-and-config.md)
+        for i, r in self.records:
+            if r.kind == "baro" and r.make is not None:
+                r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
+                r.factor = r.make(r.scale, r.p_t)
+                self.graph.replace(i, r.factor)
+        try:
+            self.marginals = QrMarginals(self._split_graph(), est, ordering)
+        except RuntimeError as exc:
+            self.marginals = None
+            self.stats["marginals_error"] = f"{type(exc).__name__}: {str(exc)[:120]}"
+        t_marg = time.perf_counter()
+        out = EngineUpdate()
+        launch = self.b.launch_t_ns
+        if launch is not None:
+            out.final = [KeyframeState(kf, est.atPose3(kf.x), est.atVector(kf.v))
+                         for kf in self.kfs if kf.t_ns >= launch]
+        for kind in ("baro", "mag"):
+            ss = [r.scale for _, r in self.records if r.kind == kind]
+            if ss:
+                self.stats[f"batch_scale_{kind}_median"] = float(np.median(ss))
+        self.stats.update({
+            "batch_keyframes": len(self.kfs), "batch_factors": int(self.graph.size()),
+            "batch_lm_iterations": iters, "batch_lm_trials": trials,
+            "batch_refreshes": refreshes,
+            "batch_init_s": t_init - t_start, "batch_solve_s": t_solve - t_init,
+            "batch_marginals_s": t_marg - t_solve, "batch_total_s": t_marg - t_start,
+        })
+        return out
+
+    def _split_graph(self) -> gtsam.NonlinearFactorGraph | SplitGraph:
+        """The graph with its magnetometer factors as one vectorised block (same system,
+        :mod:`inswind.estimators.fgo.mag_block`, docs/decisions/0007-batch-solver-speed.md),
+        or the graph itself when it has no such factors."""
+        idx, params = [], []
+        for i, r in self.records:
+            if r.mag_params is not None and r.p_t is not None:
+                idx.append(i)
+                params.append(r.mag_params(r.scale, r.p_t))
+        if not params:
+            return self.graph
+        try:
+            block = MagnetometerBlock(params)
+        except ValueError:  # mixed keys or kernels: leave the graph as it is
+            return self.graph
+        return SplitGraph(self._graph_without(set(idx)), block)
+
+    def _graph_without(self, skip: set[int]) -> gtsam.NonlinearFactorGraph:
+        """The graph's factors except those at the indexes ``skip`` (shared, not copied)."""
+        rest = gtsam.NonlinearFactorGraph()
+        for i in range(self.graph.size()):
+            if i not in skip:
+                rest.add(self.graph.at(i))
+        return rest
+
+    def _initialise(self) -> tuple[gtsam.Values, dict[int, FloatArray]]:
+        """The initial values of the whole-flight solve: the live smoother's (run over the
+        same increments, :class:`FixedLagEngine` with ``publish=False``), each keyframe at its
+        final fixed-lag estimate and the flight constants at their last one; a key the
+        smoother lost (after a fallback) keeps the builder's prediction. Gravity and the
+        measurement factors are then re-evaluated there (:meth:`_refresh`).
+
+        A causal smoother started at the pre-launch alignment keeps the launch (the
+        sonde's acceleration to the wind in the first minute) where a solve of the
+        whole flight from open-loop predictions can settle in a basin near zero
+        velocity; the whole-flight solve then only corrects the smoother's estimates."""
+        assert self.live is not None
+        finals = self.live.collect_finals()
+        est = gtsam.Values(self.values)
+        keep = [int(k) for k in finals.keys() if est.exists(int(k))]
+        if keep:
+            est.update(finals.extract(keep))
+        self.stats["batch_init_keys_from_live"] = len(keep)
+        self.stats["batch_init_smoother_fallbacks"] = self.live.fallbacks
+        self._live_fallbacks, self._live_error = self.live.fallbacks, self.live.last_error
+        self.live = None  # its iSAM2 holds the factors
+        return est, self._refresh(est)
+
+    def _refresh(self, est: gtsam.Values) -> dict[int, FloatArray]:
+        """Gravity and the measurement factors (model field, pressure-height row)
+        re-evaluated at the solution (adaptive scales kept)."""
+        for k, (_, params) in self.imu.items():
+            prev, kf = self.kfs[k - 1], self.kfs[k]
+            p0 = np.asarray(est.atPose3(prev.x).translation())
+            v0 = est.atVector(prev.v)
+            params.n_gravity = self.b.gravity_t(p0 + 0.5 * (kf.t_s - prev.t_s) * v0)
+        for i, r in self.records:
+            if r.make is None:
+                continue
+            r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
+            r.factor = r.make(r.scale, r.p_t)
+            self.graph.replace(i, r.factor)
+        return {kf.index: np.asarray(est.atPose3(kf.x).translation()) for kf in self.kfs}
+
+    def layer_cov(self, t0_ns: int, t1_ns: int) -> FloatArray | None:
+        if self.marginals is None or self.result is None:
+            return None
+        kfs = [kf for kf in self.kfs if t0_ns <= kf.t_ns <= t1_ns]
+        if not kfs:
+            return None
+        sel = select_keyframes(kfs, self.cfg.covariance_keys_per_layer)
+        try:
+            joint = self.marginals.joint([kf.v for kf in sel])
+        except RuntimeError:
+            return None
+        origin = self.b.origin
+        assert origin is not None
+        rows = [en_rows_at(origin, np.asarray(self.result.atPose3(kf.x).translation()))[0]
+                for kf in sel]
+        return mean_cov(joint, rows)
+
+    def diagnostics(self) -> dict[str, float | int | str | None]:
+        """The batch's counters and timings, and the fallbacks of its initialiser."""
+        d = dict(self.stats)
+        fallbacks, error = ((self.live.fallbacks, self.live.last_error) if self.live is not None
+                            else (self._live_fallbacks, self._live_error))
+        d["smoother_fallbacks"] = fallbacks
+        if error:
+            d["smoother_last_error"] = error
+        return d

@@ -1,0 +1,406 @@
+"""The live engine: GTSAM's incremental fixed-lag smoother over the builder's increments.
+
+Each increment goes to a GTSAM ``IncrementalFixedLagSmoother`` (ISAM2 with QR
+factorisation, window ``lag_s``). A keyframe's estimate is final when it is about to
+leave the window (:meth:`FixedLagEngine.settle`). If the smoother raises (upstream
+reports marginalisation failures: borglab/gtsam PR #1795, issue #1976), the window is
+rebuilt in a fresh smoother from the factors still in it and priors at the last
+estimates (twice as a new incremental smoother, then as a ``BatchFixedLagSmoother``),
+counted in ``diagnostics()["smoother_fallbacks"]``.
+
+Layer covariances come from :class:`~inswind.estimators.fgo.solver.marginals.
+ConsistentMarginals` (the flight so far linearised at one point: the window at the
+estimate, the past at its final estimates), not from the smoother's Bayes tree, whose
+linearisation point and marginalisation prior make the weakly observed directions look
+observed (docs/decisions/0004-consistent-live-marginals.md). The same joint gives the
+flight constants' marginal, which the live consistency guard
+(:class:`~inswind.estimators.fgo.guard.LiveGuard`) tests.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import zlib
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from inswind.estimators.fgo.builder import GraphBuilder
+from inswind.estimators.fgo.config import FactorGraphConfig
+from inswind.estimators.fgo.engine import (
+    EngineUpdate,
+    KeyframeState,
+    en_rows_at,
+    mean_cov,
+    select_keyframes,
+)
+from inswind.estimators.fgo.guard import LiveGuard
+from inswind.estimators.fgo.keys import FIELD_ERROR_KEY
+from inswind.estimators.fgo.records import GraphIncrement, Keyframe, MeasurementRecord
+from inswind.estimators.fgo.solver.marginals import ConsistentMarginals
+
+__all__ = ["FixedLagEngine", "copy_value"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class _WindowEntry:
+    kf: Keyframe
+    records: list[MeasurementRecord]
+
+
+class FixedLagEngine:
+    """Fixed-lag engine (:class:`~inswind.estimators.fgo.engine.Engine`): smoother,
+    window bookkeeping, fallback.
+
+    ``publish=False``: the batch's initialiser (:class:`~inswind.estimators.fgo.batch.
+    BatchEngine`): no state is returned and no layer covariance kept; each keyframe's
+    estimate as it leaves the window (its final one) and the flight constants' last
+    estimate are collected in ``finals``.
+    """
+
+    def __init__(self, config: FactorGraphConfig, builder: GraphBuilder,
+                 publish: bool = True) -> None:
+        self.publish = publish
+        self.finals = gtsam.Values()
+        self.cfg = config
+        self.b = builder
+        self.smoother: Any = self._new_incremental()
+        self.kind = "incremental"
+        self.window: deque[_WindowEntry] = deque()
+        self.buffer: deque[tuple[float, GraphIncrement]] = deque()
+        self.estimate: gtsam.Values | None = None
+        # update costs (s) of the last 3600 keyframes, a preallocated ring (28.8 kB: a
+        # deque of float objects grew by ~0.1 MB over the first hour)
+        self._times = np.zeros(3600)
+        self._n_times = 0
+        self.fallbacks = 0
+        self.last_error = ""
+        self.covariance_error = ""
+        self._t_now = 0.0
+        self._phase_s: float | None = None
+        self._n_updates = 0
+        # the layer covariances (only for a smoother that publishes its layers)
+        self.cov = ConsistentMarginals(self.b.global_keys()) if publish else None
+        self._cov_s = 0.0
+        gcfg = self.cfg.layer.live_guard
+        self.guard = (LiveGuard(gcfg) if gcfg.enabled and self.cov is not None
+                      and self.b.global_keys() else None)
+
+    def _isam_params(self) -> gtsam.ISAM2Params:
+        p = gtsam.ISAM2Params()
+        p.setFactorization("QR")
+        c = self.cfg
+        thr = gtsam.ISAM2ThresholdMap()  # per variable type; every key's char must be in it
+        thr.insert(("x", np.array([c.relinearize_threshold] * 3
+                                  + [c.relinearize_position_m] * 3)))  # Pose3: [rot, pos]
+        thr.insert(("v", np.full(3, c.relinearize_velocity_mps)))
+        thr.insert(("b", np.full(6, c.relinearize_threshold)))
+        for key in self.b.global_keys():  # the flight constants (builder.py), by their size
+            ch = chr(gtsam.Symbol(key).chr())
+            thr.insert((ch, np.full(len(self.b.global_sigmas(key)), c.relinearize_threshold)))
+        p.setRelinearizeThreshold(thr)
+        p.relinearizeSkip = self.cfg.relinearize_skip
+        p.findUnusedFactorSlots = True
+        return p
+
+    def _new_incremental(self) -> Any:
+        return gtsam.IncrementalFixedLagSmoother(self.cfg.lag_s, self._isam_params())
+
+    # -- updates ---------------------------------------------------------------------------
+    def _sonde_phase(self) -> float:
+        """A number in [0, 1) fixed per sonde by its ids (CRC-32: the same live and in
+        replay), used to spread periodic work of sondes switched on in the same second."""
+        ids = f"{self.b.station_id}/{self.b.sonde_id}".encode()
+        return (zlib.crc32(ids) % 1000) / 1000.0
+
+    def add(self, inc: GraphIncrement) -> EngineUpdate:
+        """Update the smoother with ``inc``; the new keyframe's state (at the launch:
+        every post-launch keyframe still in the window) is returned as provisional."""
+        t0 = time.perf_counter()
+        if self._n_updates == 0 and self.cfg.relinearize_skip > 1:
+            # iSAM2 relinearises on every relinearize_skip-th update, counted from the
+            # smoother's first: empty updates shift that count by a per-sonde phase, so a
+            # station's sondes switched on in the same second do not all relinearise in
+            # the same second (measured: 120 identical flights, p99 ack latency ~1 s in
+            # the seconds where they did). Half a period away from the sonde's
+            # marginalisation blocks (:meth:`_block`), so the two never share an update.
+            phase = (self._sonde_phase() + 0.5) % 1.0
+            for _ in range(int(phase * self.cfg.relinearize_skip)):
+                self.smoother.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), {})
+        self._n_updates += 1
+        g = inc.graph()
+        if self.cov is not None:
+            self.cov.add(g)
+        ts = {int(k): float(v) for k, v in inc.timestamps.items()}
+        try:
+            self.smoother.update(g, inc.values, {k: self._block(v) for k, v in ts.items()})
+        except (RuntimeError, IndexError, ValueError) as exc:
+            self._fallback(inc, exc)
+        try:  # an update can succeed and leave a system the estimate cannot be solved from
+            est = self.smoother.calculateEstimate()
+        except (RuntimeError, IndexError, ValueError) as exc:
+            self._fallback(inc, exc)
+            est = self.smoother.calculateEstimate()
+        self.estimate = est
+        t_now = max(ts.values()) if ts else (self.window[-1].kf.t_s if self.window else 0.0)
+        self.buffer.append((t_now, inc))
+        keep_s = self.cfg.lag_s + self.cfg.marginalize_every_s + 10.0
+        while self.buffer and self.buffer[0][0] < t_now - keep_s:
+            self.buffer.popleft()
+        self._t_now = t_now
+        out = EngineUpdate()
+        if inc.keyframe is not None:
+            kf = inc.keyframe
+            self.window.append(_WindowEntry(kf, list(inc.records)))
+            self.b.set_latest(kf.index, est.atPose3(kf.x), est.atVector(kf.v),
+                              est.atConstantBias(kf.b))
+        if not self.publish:
+            pass
+        elif inc.launch_t_ns is not None:
+            out.provisional = [KeyframeState(e.kf, est.atPose3(e.kf.x), est.atVector(e.kf.v))
+                               for e in self.window if e.kf.t_ns >= inc.launch_t_ns]
+        elif inc.keyframe is not None and not inc.keyframe.prelaunch:
+            kf = inc.keyframe
+            out.provisional = [KeyframeState(kf, est.atPose3(kf.x), est.atVector(kf.v))]
+        if inc.keyframe is not None:
+            self._times[self._n_times % self._times.size] = time.perf_counter() - t0
+            self._n_times += 1
+        return out
+
+    def settle(self, everything: bool = False) -> EngineUpdate:
+        """The post-launch keyframes that the next update will marginalise (``everything``:
+        all left in the window), final from now on; their settled residuals feed the
+        adaptive noise and their information is folded into the layer covariances."""
+        if self.estimate is None:
+            return EngineUpdate()
+        if everything:
+            return EngineUpdate(final=self._capture(0.0, everything=True))
+        return EngineUpdate(final=self._capture(self._t_now))
+
+    def _block(self, t_s: float) -> float:
+        """The smoother's timestamp of a key at ``t_s``: rounded down to its block.
+
+        Blocks start at ``phase + n * marginalize_every_s`` with a phase fixed per sonde
+        by its ids (CRC-32, so the same in live and replay): a station running many
+        sondes that were switched on in the same second does not marginalise all of them
+        in the same second (a marginalising update costs ~5x an ordinary one).
+        """
+        b = self.cfg.marginalize_every_s
+        if b <= 0.0:
+            return t_s
+        if self._phase_s is None:
+            self._phase_s = self._sonde_phase() * b
+        return self._phase_s + b * math.floor((t_s - self._phase_s) / b + 1e-9)
+
+    def _capture(self, t_now: float, everything: bool = False) -> list[KeyframeState]:
+        """Final estimates of keyframes that the next update will marginalise.
+
+        The smoother marginalises keys stamped before ``latest stamp - lag_s``; the next
+        update's latest stamp is that of ``t_now + spacing`` (stamps: :meth:`_block`).
+        """
+        spacing = (1.0 / self.cfg.keyframe_rate_hz if self.b.launch_t_ns is not None
+                   else self.cfg.prelaunch_keyframe_s)
+        limit = self._block(t_now + spacing + 0.25) - self.cfg.lag_s
+        out: list[KeyframeState] = []
+        est = self.estimate
+        assert est is not None
+        final: list[int] = []
+        while self.window and (everything or self._block(self.window[0].kf.t_s) < limit):
+            e = self.window.popleft()
+            kf = e.kf
+            if not est.exists(kf.x):
+                continue
+            final += [kf.x, kf.v, kf.b]
+            if not self.publish:
+                self.finals.insert(est.extract([kf.x, kf.v, kf.b]))
+            for r in e.records:
+                if r.kind in ("baro", "mag"):
+                    try:
+                        self.b.observe_residual(r.kind, r.whitened_residual(est))
+                    except RuntimeError:
+                        pass
+            launch = self.b.launch_t_ns
+            if self.publish and launch is not None and kf.t_ns >= launch:
+                out.append(KeyframeState(kf, est.atPose3(kf.x), est.atVector(kf.v)))
+        if final and self.cov is not None:
+            t0 = time.perf_counter()
+            try:
+                self.cov.finalise(final, est)
+            except (RuntimeError, IndexError, ValueError) as exc:
+                # cannot fold: the smoother's own marginals from here on (counted)
+                self.cov = None
+                self.covariance_error = f"{type(exc).__name__}: {str(exc)[:200]}"
+            self._cov_s += time.perf_counter() - t0
+        return out
+
+    def finish(self) -> EngineUpdate:
+        """The pre-launch priors still pending go in (a flight that never launched); the
+        window's keyframes stay for :meth:`settle`."""
+        inc = self.b.flush_pending()
+        if inc.factors.size() > 0:
+            try:
+                self.smoother.update(inc.graph(), inc.values, {})
+            except (RuntimeError, IndexError, ValueError) as exc:
+                self._fallback(inc, exc)
+            self.estimate = self.smoother.calculateEstimate()
+        return EngineUpdate()
+
+    def collect_finals(self) -> gtsam.Values:
+        """Every keyframe's final estimate and the flight constants' last one (the
+        batch's initial values; ``publish=False``)."""
+        self.finish()
+        if self.estimate is not None:
+            self._capture(0.0, everything=True)
+            glob = [k for k in self.b.global_keys() if self.estimate.exists(k)]
+            self.finals.insert(self.estimate.extract(glob))
+        return self.finals
+
+    def layer_flagged(self, t0_ns: int, t1_ns: int) -> bool:
+        return self.guard is not None and self.guard.flagged(t0_ns, t1_ns)
+
+    # -- covariance --------------------------------------------------------------------------
+    def layer_cov(self, t0_ns: int, t1_ns: int) -> FloatArray | None:
+        est = self.estimate
+        if est is None:
+            return None
+        kfs = [e.kf for e in self.window if t0_ns <= e.kf.t_ns <= t1_ns and est.exists(e.kf.v)]
+        if not kfs:
+            return None
+        sel = select_keyframes(kfs, self.cfg.covariance_keys_per_layer)
+        gkeys = ([k for k in self.b.global_keys() if est.exists(k)]
+                 if self.guard is not None else [])
+        if self.cov is None:
+            return None
+        try:
+            t0 = time.perf_counter()
+            joint = self.cov.joint([kf.v for kf in sel] + gkeys, est)
+            self._cov_s += time.perf_counter() - t0
+        except (RuntimeError, IndexError, ValueError):
+            return None
+        origin = self.b.origin
+        assert origin is not None
+        rows = [en_rows_at(origin, np.asarray(est.atPose3(kf.x).translation()))[0]
+                for kf in sel]
+        P = mean_cov(joint, rows)
+        if self.guard is not None and gkeys and self.window and joint.shape[0] > 3 * len(sel):
+            nv = 3 * len(sel)
+            C_wg = sum(r @ joint[3 * i:3 * i + 3, nv:] for i, r in enumerate(rows)) / len(rows)
+            vals = [np.atleast_1d(est.atVector(k)) for k in gkeys]
+            ends = np.cumsum([0] + [v.size for v in vals])
+            g_hat = np.concatenate(vals)
+            blocks = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:], strict=True)]
+            field = None
+            if FIELD_ERROR_KEY in gkeys:
+                kf_last = self.window[-1].kf
+                b_t = (self.b.field.b_t(np.asarray(est.atPose3(kf_last.x).translation()))
+                       if self.b.field is not None and est.exists(kf_last.x) else None)
+                field = (blocks[gkeys.index(FIELD_ERROR_KEY)],
+                         None if b_t is None else np.asarray(b_t))
+            P = self.guard.check(t0_ns, t1_ns, self.window[-1].kf.t_s, g_hat,
+                                 joint[nv:, nv:], np.asarray(C_wg), P, blocks, field)
+
+        return P
+
+    # -- fallback ----------------------------------------------------------------------------
+    def _fallback(self, inc: GraphIncrement, exc: BaseException) -> None:
+        """Rebuild the window in a new smoother after a failure.
+
+        The window's factors (kept in ``self.buffer``) whose variables are all still in the
+        window are re-added, with the last estimates as values and priors on the oldest
+        keyframe (loose: 0.02 rad, 50 m, 2 m/s, the bias power-up sigmas) standing in for
+        the marginalised past. The first two failures re-seed an
+        ``IncrementalFixedLagSmoother`` (fast); from the third on, a
+        ``BatchFixedLagSmoother`` (Levenberg-Marquardt on the window each update, ~60 ms).
+        """
+        self.fallbacks += 1
+        self.last_error = f"{type(exc).__name__}: {str(exc)[:200]}"
+        prev = self.estimate if self.estimate is not None else gtsam.Values()
+        window_kfs = [e.kf for e in self.window]
+        if inc.keyframe is not None:
+            window_kfs = window_kfs + [inc.keyframe]
+        keys: set[int] = set(self.b.global_keys())
+        for kf in window_kfs:
+            keys.update((kf.x, kf.v, kf.b))
+        values = gtsam.Values()
+        for k in keys:
+            if prev.exists(k):
+                copy_value(values, prev, k)
+            elif inc.values.exists(k):
+                copy_value(values, inc.values, k)
+        graph = gtsam.NonlinearFactorGraph()
+        for _, bi in list(self.buffer) + [(0.0, inc)]:
+            g = bi.graph()
+            for i in range(g.size()):
+                f = g.at(i)
+                if f is not None and all(int(k) in keys and values.exists(int(k))
+                                         for k in f.keys()):
+                    graph.add(f)
+        # anchor the oldest keyframe and the globals at their last estimates
+        if window_kfs:
+            k0 = window_kfs[0]
+            if values.exists(k0.x):
+                graph.add(gtsam.PriorFactorPose3(k0.x, values.atPose3(k0.x),
+                                                 gtsam.noiseModel.Diagonal.Sigmas(
+                                                     np.array([0.02] * 3 + [50.0] * 3))))
+                graph.add(gtsam.PriorFactorVector(k0.v, values.atVector(k0.v),
+                                                  gtsam.noiseModel.Isotropic.Sigma(3, 2.0)))
+                bsig = np.concatenate([self.b.noise.acc_bias_sigma, self.b.noise.gyro_bias_sigma])
+                graph.add(gtsam.PriorFactorConstantBias(
+                    k0.b, values.atConstantBias(k0.b), gtsam.noiseModel.Diagonal.Sigmas(bsig)))
+        ts = {}
+        for kf in window_kfs:
+            for k in (kf.x, kf.v, kf.b):
+                if values.exists(k):
+                    ts[k] = kf.t_s
+        t_last = window_kfs[-1].t_s if window_kfs else 0.0
+        for k in self.b.global_keys():
+            if values.exists(k):
+                ts[k] = t_last
+        if self.fallbacks < 3:
+            self.smoother = self._new_incremental()
+            self.kind = "incremental"
+        else:
+            lm = gtsam.LevenbergMarquardtParams()
+            lm.setMaxIterations(20)
+            lm.setLinearSolverType("MULTIFRONTAL_QR")
+            self.smoother = gtsam.BatchFixedLagSmoother(self.cfg.lag_s, lm)
+            self.kind = "batch"
+        self.smoother.update(graph, values, {k: self._block(v) for k, v in ts.items()})
+
+    def diagnostics(self) -> dict[str, float | int | str | None]:
+        t = self._times[:min(self._n_times, self._times.size)] * 1e3
+        d: dict[str, float | int | str | None] = {"smoother": self.kind,
+                                                   "smoother_fallbacks": self.fallbacks}
+        if self.last_error:
+            d["smoother_last_error"] = self.last_error
+        if self.covariance_error:
+            d["covariance_error"] = self.covariance_error
+        if self.cov is not None:
+            d["covariance_s_total"] = self._cov_s
+            d["covariance_factors_dropped"] = self.cov.dropped
+        if self.guard is not None:
+            d.update(self.guard.diagnostics())
+        if len(t):
+            d["update_ms_median"] = float(np.median(t))
+            d["update_ms_p99"] = float(np.percentile(t, 99))
+            d["update_ms_max"] = float(t.max())
+            d["update_s_total"] = float(t.sum() / 1e3)
+        return d
+
+
+def copy_value(dst: gtsam.Values, src: gtsam.Values, key: int) -> None:
+    """Insert ``src``'s value of ``key`` into ``dst`` (pose, bias or vector by its symbol)."""
+    c = chr(gtsam.Symbol(key).chr())
+    if c == "x":
+        dst.insert(key, src.atPose3(key))
+    elif c == "b":
+        dst.insert(key, src.atConstantBias(key))
+    else:
+        dst.insert(key, src.atVector(key))
