@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from inswind.contract.mcap_io import read_flight
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, apply_overrides
 from inswind.estimators.registry import EstimatorOptions, make_estimators
 
 
@@ -35,7 +35,8 @@ def main() -> None:
     p.add_argument("--sensors", default=None, help="default: the file's sensor preset")
     p.add_argument("--calibration", default=None)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="FactorGraphConfig field override (JSON value), fgo only")
+                   help="FactorGraphConfig option by its dotted path, e.g. live.lag_s=30 "
+                   "(JSON value), fgo only")
     a = p.parse_args()
     flight = read_flight(a.flight)
     preset = a.sensors or flight.metadata.get("sensor_preset", "paper")
@@ -44,9 +45,9 @@ def main() -> None:
                             fgo_mode=a.mode)
     if a.set and a.estimator == "fgo":
         over = {k: json.loads(v) for k, v in (x.split("=", 1) for x in a.set)}
-        est = FactorGraphEstimator(FactorGraphConfig(
+        est = FactorGraphEstimator(apply_overrides(FactorGraphConfig(
             sensor_suite=opts.sensor_preset, calibration=opts.calibration, mode=a.mode,
-            keep_samples=False, **over))
+            keep_samples=False), over))
     else:
         est = make_estimators([a.estimator], flight.frames[0], opts)[0]
     push_ms, rss = [], []

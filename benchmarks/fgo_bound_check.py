@@ -5,7 +5,7 @@ after launch, pooled over seeds, with 95 % ellipse coverage.
         --seeds 1,2 --duration 900 --mode batch
     .venv/bin/python benchmarks/fgo_bound_check.py --sensors navigation \
         --calibration ground_calibrated --seeds 1 --duration 3600 --mode fixed_lag \
-        --set estimate_field_error=false
+        --set graph.estimate_field_error=false
 
 Simulates ``--scenario`` (default ``table2_30mps_090``) with the named preset and
 calibration per seed, runs the factor graph in ``--mode`` with the same preset and
@@ -15,7 +15,8 @@ whose mid-time lies within ``--window`` s of T of the east and north layer-wind 
 against the air (one number: per component), and their mean reported sigma; then the
 fraction of all layers whose error lies inside the 95 % ellipse (NEES < 5.991), and the
 first layer's east/north error. Seeds run in ``--jobs`` processes (default 1).
-``--set KEY=VALUE`` overrides a ``FactorGraphConfig`` field (JSON value). ``--zero
+``--set KEY=VALUE`` overrides a ``FactorGraphConfig`` option by its dotted path
+(``live.lag_s``; JSON value). ``--zero
 TRIAD.FIELD,...`` sets datasheet fields of the *simulated* sensors to zero (the estimator
 keeps the datasheet): a diagnostic of which error drives the result, as
 ``benchmarks/fgo_error_sources.py``. ``--sim KEY=VALUE`` overrides a ``ScenarioSpec`` field
@@ -36,7 +37,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 import inswind.scenarios.simulate as sim
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, apply_overrides
 from inswind.scenarios.simulate import simulate_scenario
 
 
@@ -62,8 +63,8 @@ def _one(args: tuple[str, str, str, str, int, float, str, dict[str, object], str
                                    **sim_over)
     finally:
         sim.get_suite = datasheet  # type: ignore[assignment]
-    est = FactorGraphEstimator(FactorGraphConfig(sensor_suite=preset, calibration=est_cal,
-                                                 mode=mode, **over))  # type: ignore[arg-type]
+    est = FactorGraphEstimator(apply_overrides(FactorGraphConfig(
+        sensor_suite=preset, calibration=est_cal, mode=mode), over))  # type: ignore[arg-type]
     t0 = time.perf_counter()
     for frame in flight.frames:
         est.push(frame)

@@ -2,12 +2,12 @@
 
     .venv/bin/python benchmarks/fgo_cases.py short                 # fixed-lag (live)
     .venv/bin/python benchmarks/fgo_cases.py nav --mode batch
-    .venv/bin/python benchmarks/fgo_cases.py shorttrk --set relinearize_skip=1
+    .venv/bin/python benchmarks/fgo_cases.py shorttrk --set live.relinearize_skip=1
 
 Prints the per-keyframe push cost and the layer-wind errors against the air (mean and
 max vector error, median NEES, 95 % coverage), and the same against the sonde's own
-layer-mean velocity. ``--set KEY=VALUE`` overrides a ``FactorGraphConfig`` field (JSON
-value).
+layer-mean velocity. ``--set KEY=VALUE`` overrides a ``FactorGraphConfig`` option by its
+dotted path (``live.lag_s``; JSON value).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, apply_overrides
 from inswind.scenarios.evaluation.metrics import TruthSeries, layer_table
 from inswind.scenarios.simulate import simulate_scenario
 
@@ -53,9 +53,9 @@ def run_case(spec: dict[str, object], seed: int, mode: str, over: dict[str, obje
     scenario = str(spec.pop("scenario"))
     spec.pop("seed", None)
     flight = simulate_scenario(scenario, seed, **spec)
-    est = FactorGraphEstimator(FactorGraphConfig(
+    est = FactorGraphEstimator(apply_overrides(FactorGraphConfig(
         sensor_suite=str(spec["sensor_preset"]), calibration=spec["calibration"],  # type: ignore[arg-type]
-        mode=mode, **over))  # type: ignore[arg-type]
+        mode=mode), over))  # type: ignore[arg-type]
     ms = []
     for frame in flight.frames:
         t = time.perf_counter()

@@ -21,7 +21,7 @@ import numpy as np
 
 from inswind.contract.mcap_io import read_flight
 from inswind.estimators import marginals
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, apply_overrides
 
 _T = {"linearise_s": 0.0, "marginal_s": 0.0, "calls": 0}
 
@@ -49,9 +49,9 @@ def main() -> None:
     over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.set)}
     frames = read_flight(a.flight).frames
     marginals.ConsistentMarginals.joint = _timed_joint  # type: ignore[method-assign]
-    est = FactorGraphEstimator(FactorGraphConfig(sensor_suite=a.sensors,  # type: ignore[arg-type]
-                                                 calibration=a.calibration,
-                                                 mode="fixed_lag", **over))
+    est = FactorGraphEstimator(apply_overrides(FactorGraphConfig(
+        sensor_suite=a.sensors, calibration=a.calibration,  # type: ignore[arg-type]
+        mode="fixed_lag"), over))
     ms, layer_frame = [], []
     n_prev = 0
     for f in frames:

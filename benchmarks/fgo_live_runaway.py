@@ -4,7 +4,7 @@ layer by layer over a flight: does it run away, and does its sigma say so?
     .venv/bin/python benchmarks/fgo_live_runaway.py --preset navigation --calibration factory \
         --seeds 1,2 --out /tmp/live_nav_factory.json
     .venv/bin/python benchmarks/fgo_live_runaway.py --preset tactical --calibration none \
-        --seeds 1 --set estimate_field_error=false
+        --seeds 1 --set graph.estimate_field_error=false
 
 For each seed: the scenario (default ``table2_30mps_090``, 1 hour) is simulated, pushed
 frame by frame through ``FactorGraphEstimator(mode="fixed_lag")`` and the final live layers
@@ -27,7 +27,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, apply_overrides
 from inswind.estimators.layers import LayerConfig, LiveGuardConfig, quality_from_sigmas
 from inswind.scenarios.evaluation.metrics import TruthSeries, layer_table
 from inswind.scenarios.simulate import simulate_scenario
@@ -44,8 +44,8 @@ def run_one(args: tuple[str, str, str, int, float | None, dict[str, Any], bool, 
     flight = simulate_scenario(scenario, seed, **kw)
     if not guard_on:
         over = {**over, "layer": LayerConfig(live_guard=LiveGuardConfig(enabled=False))}
-    est = FactorGraphEstimator(FactorGraphConfig(sensor_suite=preset, calibration=cal,  # type: ignore[arg-type]
-                                                 mode="fixed_lag", **over))
+    est = FactorGraphEstimator(apply_overrides(FactorGraphConfig(
+        sensor_suite=preset, calibration=cal, mode="fixed_lag"), over))  # type: ignore[arg-type]
     for frame in flight.frames:
         est.push(frame)
     prof = est.finish()

@@ -4,7 +4,7 @@ what moves first when the live estimate runs away (docs/live-smoother.md).
     nice -n 10 .venv/bin/python benchmarks/fgo_live_trace.py --preset tactical \
         --calibration factory --seed 2
     nice -n 10 .venv/bin/python benchmarks/fgo_live_trace.py --preset tactical \
-        --calibration factory --seed 2 --set mag_field_gradient=false --truth-field
+        --calibration factory --seed 2 --set graph.mag_field_gradient=false --truth-field
 
 Simulates ``--scenario`` (default ``table2_30mps_090``, 1 hour), pushes it frame by frame
 through ``FactorGraphEstimator(mode="fixed_lag")`` (live guard off: it changes no estimate)
@@ -36,10 +36,11 @@ import msgspec
 import numpy as np
 
 from inswind.estimators import graph as gr
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, _C_tn
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, apply_overrides
 from inswind.estimators.layers import LayerConfig, LiveGuardConfig
 from inswind.models import earth
 from inswind.models.attitude import C_nb_from_euler
+from inswind.models.geodesy import C_tn_scalar
 from inswind.models.sensors import TriadErrorModel, get_suite
 from inswind.scenarios.simulate import simulate_scenario, stream_rngs
 
@@ -72,10 +73,9 @@ def main() -> None:
     frames = fl.frames
     if a.no_sensor_temp:
         frames = [msgspec.structs.replace(f, sensor_temp_k=None) for f in frames]
-    cfg = FactorGraphConfig(sensor_suite=a.preset, calibration=a.calibration,  # type: ignore[arg-type]
-                            mode="fixed_lag",
-                            layer=LayerConfig(live_guard=LiveGuardConfig(enabled=False)),
-                            **over)
+    cfg = apply_overrides(FactorGraphConfig(
+        sensor_suite=a.preset, calibration=a.calibration,  # type: ignore[arg-type]
+        mode="fixed_lag", layer=LayerConfig(live_guard=LiveGuardConfig(enabled=False))), over)
     est = FactorGraphEstimator(cfg)
     b = est.builder
     truth_t = np.array([s.t_ns for s in fl.truth])
@@ -92,7 +92,7 @@ def main() -> None:
         lat, lon = np.radians(s.lat_deg), np.radians(s.lon_deg)
         r_e = np.asarray(earth.geodetic_to_ecef(lat, lon, s.h_m))
         assert b.origin is not None
-        return s, _C_tn(b.origin, lat, lon), b.origin.C_et.T @ (r_e - b.origin.r0_e)
+        return s, C_tn_scalar(b.origin.C_et, lat, lon), b.origin.C_et.T @ (r_e - b.origin.r0_e)
 
     p_now: list[np.ndarray] = []
     rows: list[dict[str, Any]] = []

@@ -1,9 +1,10 @@
-"""A ``benchmarks/fgo_cases.py`` case over several seeds, pooled: judge the live
+r"""A ``benchmarks/fgo_cases.py`` case over several seeds, pooled: judge the live
 factor graph's consistency on many flights, not one (a diverged flight's figures swing
 with tiny changes).
 
     .venv/bin/python benchmarks/fgo_seeds.py short --seeds 1,2,3,4,5,6
-    .venv/bin/python benchmarks/fgo_seeds.py short --seeds 1,2,3 --set initial_tilt_sigma_rad=0.3
+    .venv/bin/python benchmarks/fgo_seeds.py short --seeds 1,2,3 \
+        --set prelaunch.initial_tilt_sigma_rad=0.3
 
 Prints each seed's layer-wind scores against the air and the pooled ones (mean vector
 error, median NEES, 95 % coverage; layers faster than 150 m/s counted apart, since the

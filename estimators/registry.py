@@ -50,11 +50,12 @@ def make_estimator(name: str, frame: TelemetryFrame,
         return RawInsEstimator(RawInsConfig(sensor_suite=options.sensor_preset,
                                             calibration=options.calibration))
     if name == "fgo":
-        from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+        from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, GraphConfig
 
         return FactorGraphEstimator(FactorGraphConfig(
             sensor_suite=options.sensor_preset, calibration=options.calibration,
-            mode=options.fgo_mode, wind_prior=options.wind_prior, keep_samples=False))
+            mode=options.fgo_mode, graph=GraphConfig(wind_prior=options.wind_prior),
+            keep_samples=False))
     if name == "gnss_lowpass":
         from inswind.estimators.baselines import GnssLowpassEstimator
 

@@ -20,7 +20,13 @@ import pytest
 from inswind.contract.telemetry import SCHEMA_VERSION, ImuBlock, Station, TelemetryFrame
 from inswind.estimators import fgo as graph_mod
 from inswind.estimators.base import FlightProfile, StreamingWindEstimator
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.estimators.fgo import (
+    FactorGraphConfig,
+    FactorGraphEstimator,
+    GraphConfig,
+    LiveConfig,
+    NoiseConfig,
+)
 from inswind.models import atmosphere, earth, geomagnetic, sensors
 from inswind.models.attitude import C_nb_from_euler
 
@@ -243,11 +249,11 @@ def test_config_validation() -> None:
     with pytest.raises(ValueError):
         FactorGraphConfig(calibration="tumbled")  # type: ignore[arg-type]
     with pytest.raises(ValueError):
-        FactorGraphConfig(calibration="none", keyframe_rate_hz=2.0)
+        FactorGraphConfig(calibration="none", graph=GraphConfig(keyframe_rate_hz=2.0))
     with pytest.raises(ValueError):
-        FactorGraphConfig(calibration="none", lag_s=20.0)  # shorter than the prior guard
+        FactorGraphConfig(calibration="none", live=LiveConfig(lag_s=20.0))  # < the prior guard
     with pytest.raises(ValueError):
-        FactorGraphConfig(calibration="none", adaptive_bounds=(2.0, 5.0))
+        FactorGraphConfig(calibration="none", noise=NoiseConfig(adaptive_bounds=(2.0, 5.0)))
 
 
 # --- simulator flights -------------------------------------------------------------------------
@@ -326,7 +332,7 @@ def test_pressure_spikes_robust_kernel() -> None:
     for robust in (None, "huber"):
         est = FactorGraphEstimator(FactorGraphConfig(
             calibration="ground_calibrated", sensor_suite="consumer", mode="batch",
-            robust_kernel=robust, field_model="launch_site"))
+            noise=NoiseConfig(robust_kernel=robust), graph=GraphConfig(field_model="launch_site")))
         for f in frames:
             est.push(f)
         prof = est.finish()
@@ -343,7 +349,7 @@ def test_pressure_spikes_robust_kernel() -> None:
 def test_wind_prior_is_reported_as_climatology() -> None:
     fl = _sim("calm_short", 5, sensor_preset="paper", calibration="none")
     est = FactorGraphEstimator(FactorGraphConfig(calibration="none", sensor_suite="paper",
-                                                 mode="batch", wind_prior=True))
+                                                 mode="batch", graph=GraphConfig(wind_prior=True)))
     for f in fl.frames:
         est.push(f)
     prof = est.finish()
@@ -704,6 +710,6 @@ def test_sensor_noise_takes_the_calibrations_residuals() -> None:
     assert not np.any(n.gyro_axis_sigma) and not np.any(n.acc_axis_sigma)
     b = GraphBuilder(FactorGraphConfig(calibration="ground_calibrated", sensor_suite="paper"))
     assert b.imu_axis_sigma().size == 0  # IMU_AXIS_KEY keeps only the turn-on biases
-    assert b.imu_constant_size() == 6    # (FactorGraphConfig.bias_gauss_markov)
+    assert b.imu_constant_size() == 6    # (FactorGraphConfig.graph.bias_gauss_markov)
     # the white noise is the datasheet's (no scale-factor inflation) whatever the calibration
     np.testing.assert_allclose(SensorNoise.from_suite(paper, "none").gyro_psd, n.gyro_psd)

@@ -1,4 +1,4 @@
-"""The magnetometer factor's position Jacobian (``FactorGraphConfig.mag_field_gradient``,
+"""The magnetometer factor's position Jacobian (``FactorGraphConfig.graph.mag_field_gradient``,
 docs/live-smoother.md).
 
 The model field is evaluated at the estimated position; without its position Jacobian a

@@ -32,7 +32,7 @@ def test_rule_follows_the_residual_axis_error(cal: str, axis_nt: float,
     noise = SensorNoise.from_suite(nav, cal)  # type: ignore[arg-type]
     assert noise.mag_axis_error_t * 1e9 == pytest.approx(axis_nt, rel=1e-9, abs=1e-9)
     cfg = FactorGraphConfig(calibration=cal, sensor_suite="navigation")  # type: ignore[arg-type]
-    assert cfg.field_model_sigma_t == pytest.approx(150e-9)
+    assert cfg.noise.field_model_sigma_t == pytest.approx(150e-9)
     assert field_error_magnitude_only(cfg, noise) is magnitude_only
 
 

@@ -3,7 +3,7 @@ of the factor graph's uncertainty where its error model holds.
 
 What these tests pin (numbers measured with ``inswind evaluate``, README "Results"):
 * with tactical sensors as simulated (calibration ``none``), pressure altitude and the
-  magnetometer (its axis errors a variable, ``estimate_mag_axis_error``) make the filtered
+  magnetometer (its axis errors a variable, ``graph.estimate_mag_axis_error``) make the filtered
   winds of the first 10 minutes better than the raw INS's
   (the paper's parts are not a case for it: their bound is ~15 m/s at 300 s, and a
   factor graph "better" than the raw INS there is an estimate held near zero, capped by
@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, GraphConfig
 from inswind.estimators.raw_ins import RawInsConfig, RawInsEstimator
 from inswind.estimators.registry import EstimatorOptions, make_estimators
 from inswind.scenarios.evaluation.metrics import TruthSeries, layer_table
@@ -41,7 +41,7 @@ def test_filtered_beats_raw_in_the_first_ten_minutes(scenario):
     flight = simulate_scenario(scenario, 1, duration_s=600.0, sensor_preset="tactical")
     fgo = FactorGraphEstimator(FactorGraphConfig(
         calibration="none", sensor_suite="tactical", mode="batch", keep_samples=False,
-        estimate_mag_axis_error=True))
+        graph=GraphConfig(estimate_mag_axis_error=True)))
     raw = RawInsEstimator(RawInsConfig(calibration="none", sensor_suite="tactical"))
     profiles = replay(flight.frames, [raw, fgo])
     rms = {}

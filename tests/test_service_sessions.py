@@ -451,7 +451,7 @@ def test_sonde_types_configure_each_flight_and_unknown_gets_default(tmp_path: Pa
     for sonde in cases:
         raw, fgo = table.sessions[FlightKey("STN1", sonde)].estimators
         got[sonde] = (raw.config.sensor_suite, raw.config.calibration, fgo.cfg.sensor_suite,
-                      fgo.cfg.calibration, fgo.cfg.wind_prior, fgo.cfg.mode)
+                      fgo.cfg.calibration, fgo.cfg.graph.wind_prior, fgo.cfg.mode)
     assert got["A"] == ("tactical", "ground_calibrated", "tactical", "ground_calibrated",
                         False, "fixed_lag")
     assert got["B"] == ("industrial", "none", "industrial", "none", True, "fixed_lag")

@@ -21,7 +21,16 @@ described in docs/decisions/0014-fgo-package-and-config.md.
 """
 
 from inswind.estimators.fgo.builder import GraphBuilder
-from inswind.estimators.fgo.config import FactorGraphConfig
+from inswind.estimators.fgo.config import (
+    BatchConfig,
+    FactorGraphConfig,
+    GraphConfig,
+    LiveConfig,
+    NoiseConfig,
+    PrelaunchConfig,
+    apply_overrides,
+    replace_path,
+)
 from inswind.estimators.fgo.engine import Engine, EngineUpdate, KeyframeState
 from inswind.estimators.fgo.estimator import ESTIMATOR_NAME, FactorGraphEstimator, WindSample
 from inswind.estimators.fgo.guard import LiveGuard
@@ -53,6 +62,13 @@ __all__ = [
     "ESTIMATOR_NAME",
     "FactorGraphEstimator",
     "FactorGraphConfig",
+    "NoiseConfig",
+    "GraphConfig",
+    "PrelaunchConfig",
+    "LiveConfig",
+    "BatchConfig",
+    "replace_path",
+    "apply_overrides",
     "SensorNoise",
     "axis_error_mask",
     "WindSample",

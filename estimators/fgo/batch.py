@@ -5,7 +5,7 @@ nothing, whose final estimate of each keyframe (adaptive sigmas updated causally
 live) is the initial value; ``finish`` solves the whole flight from there with
 Levenberg-Marquardt (:mod:`inswind.estimators.fgo.solver.levenberg_marquardt`),
 re-evaluates gravity and the model field at the solution when positions moved more than
-``batch_refresh_min_shift_m``, continues the solve, and gives every layer a covariance
+``batch.refresh_min_shift_m``, continues the solve, and gives every layer a covariance
 from the joint marginals (QR, :class:`~inswind.estimators.fgo.solver.marginals.
 QrMarginals`): GTSAM's Cholesky declares the undamped system indeterminate once a
 marginal information drops below its absolute pivot threshold, which the horizontal
@@ -111,7 +111,7 @@ class BatchEngine:
 
         def solver(lam: float = 1e-4) -> LevenbergMarquardt:
             return LevenbergMarquardt(self._split_graph(), ordering=ordering,
-                                      velocity_tol_mps=self.cfg.batch_velocity_tol_mps,
+                                      velocity_tol_mps=self.cfg.batch.velocity_tol_mps,
                                       # from the live estimates, near the solution:
                                       # identity damping takes full Gauss-Newton steps
                                       scaling="identity", lambda_initial=lam)
@@ -131,8 +131,8 @@ class BatchEngine:
             shift = max(float(np.linalg.norm(np.asarray(est_.atPose3(kf.x).translation())
                                              - p_eval[kf.index])) for kf in self.kfs)
             self.stats["batch_max_shift_m"] = shift
-            if refreshes >= self.cfg.batch_refresh_passes or (
-                    shift < self.cfg.batch_refresh_min_shift_m):
+            if refreshes >= self.cfg.batch.refresh_passes or (
+                    shift < self.cfg.batch.refresh_min_shift_m):
                 return False
             p_eval = self._refresh(est_)
             refreshes += 1
@@ -144,7 +144,7 @@ class BatchEngine:
         est = solve(lm, est, 3)       # positions near the solution,
         if maybe_refresh(est):        # gravity and field re-evaluated there,
             lm = solver(lm.lam)
-        est = solve(lm, est, self.cfg.batch_max_iterations)
+        est = solve(lm, est, self.cfg.batch.max_iterations)
         if maybe_refresh(est):        # and once more if the solve still moved them
             est = solve(solver(lm.lam), est, 5)
         del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
@@ -154,7 +154,7 @@ class BatchEngine:
         # linearised pressure-height factors made at an earlier position (their row is
         # the ellipsoid normal at that position, up to 0.3 mrad off the vertical at the
         # solution, a horizontal information no sensor carries) are re-made at it; the
-        # magnetometer factors and gravity were made within batch_refresh_min_shift_m of
+        # magnetometer factors and gravity were made within batch.refresh_min_shift_m of
         # it (docs/decisions/0014-fgo-package-and-config.md)
         for i, r in self.records:
             if r.kind == "baro" and r.make is not None:
@@ -255,7 +255,7 @@ class BatchEngine:
         kfs = [kf for kf in self.kfs if t0_ns <= kf.t_ns <= t1_ns]
         if not kfs:
             return None
-        sel = select_keyframes(kfs, self.cfg.covariance_keys_per_layer)
+        sel = select_keyframes(kfs, self.cfg.graph.covariance_keys_per_layer)
         try:
             joint = self.marginals.joint([kf.v for kf in sel])
         except RuntimeError:

@@ -63,7 +63,7 @@ Factors
   1.54e-6 s^-2 per metre of horizontal position error: a 1 km position error tilts gravity
   by 0.16 mrad, i.e. 1.5 mm/s^2, which integrates to 0.9 m/s over 10 minutes if the
   position error persisted that long. The batch solver re-evaluates gravity at its
-  solution and solves again (``batch_refresh_passes``), which removes it to first order;
+  solution and solves again (``batch.refresh_passes``), which removes it to first order;
   the live smoother evaluates it at the latest smoothed estimate. The centrifugal term is
   inside normal gravity, so GTSAM's second-order Coriolis option stays off.
 * **Pressure height** (:func:`~inswind.estimators.fgo.factors.pressure_height_error`): the
@@ -74,15 +74,15 @@ Factors
 * **Magnetometer** (:func:`~inswind.estimators.fgo.factors.magnetometer_error`): the frame's
   samples de-rotated to the keyframe's body frame with the gyro increments and averaged,
   against the WMM field at the estimated position, linearised
-  there in position (``mag_field_gradient``: ``b_t + G (p_t - p_0)``, ``G = d b_t / d p_t``
+  there in position (``graph.mag_field_gradient``: ``b_t + G (p_t - p_0)``, ``G = d b_t / d p_t``
   the local level's rotation with position plus the field's own gradient); optional
   hard-iron and field-model-error variables. It constrains 2 of 3 attitude DOF.
 * Pre-launch: zero-velocity priors, a position prior at the station and optionally a
   zero-rotation between keyframes (the simulator's pre-launch is static), applied only
-  ``prelaunch_guard_s`` after the keyframe, and dropped for keyframes after the launch time
+  ``prelaunch.guard_s`` after the keyframe, and dropped for keyframes after the launch time
   that the :class:`~inswind.estimators.launch.LaunchDetector` finds in the pressure
-  heights (data, never truth). Pre-launch keyframes are sparser (``prelaunch_keyframe_s``).
-* Optional wind prior (``wind_prior``, off by default): a first-order Gauss-Markov model of
+  heights (data, never truth). Pre-launch keyframes are sparser (``prelaunch.keyframe_s``).
+* Optional wind prior (``graph.wind_prior``, off by default): a first-order Gauss-Markov model of
   the horizontal velocity between post-launch keyframes: climatology, not a measurement.
 * GNSS velocity and position factors when a frame carries a fix; ground-tracking angles
   (and radar range) when it carries a ``tracking`` block.
@@ -93,7 +93,7 @@ Extensibility: measurement factors are made by functions registered by name
 radar range, :func:`~inswind.estimators.fgo.factors.make_tracking_factor`) joined that way.
 
 Adaptive noise ("adaptive" in the paper's sense): robust kernels on barometer and
-magnetometer (``robust_kernel``) and a running robust scale of the whitened residuals per
+magnetometer (``noise.robust_kernel``) and a running robust scale of the whitened residuals per
 sensor (:class:`~inswind.estimators.fgo.measurements.AdaptiveNoise`) that rescales those
 sensors' sigmas within stated bounds.
 """
@@ -169,15 +169,17 @@ class GraphBuilder:
         self.launch_t_ns: int | None = None
         self.origin: fac.TangentOrigin | None = None
         self.field: FieldCache | None = None
-        self.adaptive = {k: AdaptiveNoise(config.adaptive_window, config.adaptive_min_samples,
-                                          config.adaptive_bounds) for k in ("baro", "mag")}
+        nc = config.noise
+        self.adaptive = {k: AdaptiveNoise(nc.adaptive_window, nc.adaptive_min_samples,
+                                          nc.adaptive_bounds) for k in ("baro", "mag")}
         self.diagnostics: dict[str, float | int | str | None] = {
             "gaps": 0, "gap_s": 0.0, "prelaunch_priors": 0, "prelaunch_priors_dropped": 0,
             "prelaunch_priors_after_launch": 0, "wind_prior_factors": 0,
-            "wind_prior": (f"climatology Gauss-Markov sigma {config.wind_prior_sigma_mps:g} m/s "
-                           f"tau {config.wind_prior_tau_s:g} s (not a measurement)"
-                           if config.wind_prior else "off"),
-            "field_model": config.field_model,
+            "wind_prior": (f"climatology Gauss-Markov sigma "
+                           f"{config.graph.wind_prior_sigma_mps:g} m/s "
+                           f"tau {config.graph.wind_prior_tau_s:g} s (not a measurement)"
+                           if config.graph.wind_prior else "off"),
+            "field_model": config.graph.field_model,
         }
         # the sonde's ids from its first frame (the engines' per-sonde phase)
         self.station_id = ""
@@ -222,8 +224,8 @@ class GraphBuilder:
         self._mean_temp_prev = 0.0
         self._temp0_k = 0.0
         # Gauss-Markov in-run bias around a turn-on bias held in IMU_AXIS_KEY
-        # (FactorGraphConfig.bias_gauss_markov)
-        self.gm_on = bool(config.bias_gauss_markov and (self.noise.acc_gm_tau_s > 0.0
+        # (FactorGraphConfig.graph.bias_gauss_markov)
+        self.gm_on = bool(config.graph.bias_gauss_markov and (self.noise.acc_gm_tau_s > 0.0
                                                         or self.noise.gyro_gm_tau_s > 0.0))
 
     # -- public --------------------------------------------------------------------------
@@ -261,7 +263,7 @@ class GraphBuilder:
 
     def scale(self, kind: str) -> float:
         """Current sigma scale of sensor ``kind`` (1 without adaptive noise)."""
-        if not self.cfg.adaptive_noise or kind not in self.adaptive:
+        if not self.cfg.noise.adaptive or kind not in self.adaptive:
             return 1.0
         return self.adaptive[kind].scale
 
@@ -284,8 +286,8 @@ class GraphBuilder:
         self._integrate(frame)
         assert self._last_kf is not None
         dt_kf = (frame.t_ns - self._last_kf.t_ns) / _NS
-        spacing = (1.0 / self.cfg.keyframe_rate_hz if self.launch_t_ns is not None
-                   else self.cfg.prelaunch_keyframe_s)
+        spacing = (1.0 / self.cfg.graph.keyframe_rate_hz if self.launch_t_ns is not None
+                   else self.cfg.prelaunch.keyframe_s)
         if dt_kf >= spacing - 0.5 or frame.end_of_flight:
             inc = self._keyframe(frame, z, inc)
         elif inc is not None:
@@ -302,7 +304,7 @@ class GraphBuilder:
 
     def global_keys(self) -> list[int]:
         keys = []
-        if self.cfg.estimate_hard_iron and "mag" in self.cfg.measurements:
+        if self.cfg.graph.estimate_hard_iron and "mag" in self.cfg.measurements:
             keys.append(HARD_IRON_KEY)
         if estimates_field_error(self.cfg):
             keys.append(FIELD_ERROR_KEY)
@@ -329,8 +331,8 @@ class GraphBuilder:
             return np.ones(self.imu_constant_size())
         if key == IMU_TEMPCO_KEY:  # likewise
             return np.ones(self.acc_tc_idx.size + self.gyro_tc_idx.size)
-        return np.full(3, cfg.hard_iron_sigma_t if key == HARD_IRON_KEY
-                       else cfg.field_model_sigma_t)
+        return np.full(3, cfg.noise.hard_iron_sigma_t if key == HARD_IRON_KEY
+                       else cfg.noise.field_model_sigma_t)
 
     def bias_factor(self, key_prev: int | None, key: int, f_prev_b: FloatArray,
                     w_prev_b: FloatArray, f_b: FloatArray, w_b: FloatArray,
@@ -421,7 +423,7 @@ class GraphBuilder:
         """Ellipsoidal pressure height (m) of a hypsometric geopotential height."""
         o = self.origin
         assert o is not None
-        model = self.cfg.geopotential_model
+        model = self.cfg.graph.geopotential_model
         if model == "ussa76":
             return fac.ellipsoidal_height_from_geopotential(z_geop_m, o.lat0_rad, "ussa76")
         lat, _, _ = o.geodetic(p_t)
@@ -441,7 +443,7 @@ class GraphBuilder:
         self.origin = fac.TangentOrigin.from_geodetic(lat0, lon0, st.h_m)
         self._omega_ie_t = np.asarray(earth.omega_ie_n(lat0), dtype=float)
         year = geomagnetic.decimal_year_from_unix_ns(frame.t_ns)
-        self.field = FieldCache(self.origin, year, model=cfg.field_model)
+        self.field = FieldCache(self.origin, year, model=cfg.graph.field_model)
         self._t0_ns = frame.t_ns
         self._p0_pa = frame.p_pa
         # Station height (ellipsoidal) taken as geometric height above MSL for the
@@ -480,16 +482,17 @@ class GraphBuilder:
         inc.values.insert(kf.v, np.zeros(3))
         inc.values.insert(kf.b, bias_init)
         # priors: attitude (tilt, heading in t resolved in body), position, velocity, bias
-        cov_rot_t = np.diag([cfg.initial_tilt_sigma_rad**2, cfg.initial_tilt_sigma_rad**2,
-                             cfg.initial_heading_sigma_rad**2])
-        cov_pos_t = np.eye(3) * cfg.prelaunch_position_sigma_m**2
+        pre = cfg.prelaunch
+        cov_rot_t = np.diag([pre.initial_tilt_sigma_rad**2, pre.initial_tilt_sigma_rad**2,
+                             pre.initial_heading_sigma_rad**2])
+        cov_pos_t = np.eye(3) * cfg.prelaunch.position_sigma_m**2
         cov6 = np.zeros((6, 6))
         cov6[:3, :3] = C_tb.T @ cov_rot_t @ C_tb
         cov6[3:, 3:] = C_tb.T @ cov_pos_t @ C_tb
         inc.factors.add(gtsam.PriorFactorPose3(kf.x, pose, gtsam.noiseModel.Gaussian.Covariance(
             cov6)))
         inc.factors.add(gtsam.PriorFactorVector(kf.v, np.zeros(3), gtsam.noiseModel.Isotropic.
-                                                Sigma(3, cfg.initial_velocity_sigma_mps)))
+                                                Sigma(3, cfg.prelaunch.initial_velocity_sigma_mps)))
         bsig = np.concatenate([self.noise.acc_bias_sigma, self.noise.gyro_bias_sigma])
         if self.gm_on:  # the turn-on bias is its own variable: the in-run sigma remains
             bsig = np.maximum(np.concatenate([self.noise.acc_gm_sigma,
@@ -498,14 +501,14 @@ class GraphBuilder:
         self._mean_w_prev = self._last_omega
         inc.factors.add(self.bias_factor(None, kf.b, np.zeros(3), np.zeros(3), f_b,
                                          self._last_omega, bsig))
-        if cfg.prelaunch_zero_rate:
+        if cfg.prelaunch.zero_rate:
             # zero-rate update on the first frame (a static sonde at power-on): its mean rate
             # minus the Earth rate is the gyro bias, to sigma sqrt(N^2 / T + (W d_psi)^2)
             # (white noise over the frame, Earth rate through the heading prior). Without it
             # a large turn-on bias (L3G4200D: 15 deg/s) leaves the attitude free by radians
             # until the delayed pre-launch priors arrive, and the smoother diverges.
             zr = np.sqrt(self.noise.gyro_psd / T + (earth.OMEGA_IE_RPS
-                                                    * cfg.initial_heading_sigma_rad) ** 2)
+                                                    * cfg.prelaunch.initial_heading_sigma_rad) ** 2)
             inc.factors.add(gtsam.PriorFactorConstantBias(
                 kf.b, bias_init, gtsam.noiseModel.Diagonal.Sigmas(
                     np.concatenate([np.full(3, 1e3), zr]))))
@@ -513,7 +516,7 @@ class GraphBuilder:
             sigs = self.global_sigmas(key)
             inc.values.insert(key, np.zeros(len(sigs)))
             if key == FIELD_ERROR_KEY and field_error_magnitude_only(cfg, self.noise):
-                # along the field only (FactorGraphConfig.estimate_field_error)
+                # along the field only (FactorGraphConfig.graph.estimate_field_error)
                 u = b0.b_n_t / np.linalg.norm(b0.b_n_t)  # n = t at the origin
                 cov = (np.outer(u, u) * (1.0 - 1e-4) + np.eye(3) * 1e-4) * sigs[0] ** 2
                 # smart=False: GTSAM's default tests the off-diagonal entries against an
@@ -543,8 +546,8 @@ class GraphBuilder:
         assert self._nav is not None
         p_t = np.asarray(self._nav.position())
         v_t = np.asarray(self._nav.velocity())
-        spacing = (1.0 / self.cfg.keyframe_rate_hz if self.launch_t_ns is not None
-                   else self.cfg.prelaunch_keyframe_s)
+        spacing = (1.0 / self.cfg.graph.keyframe_rate_hz if self.launch_t_ns is not None
+                   else self.cfg.prelaunch.keyframe_s)
         self._params = self.make_imu_params(self.gravity_t(p_t + 0.5 * spacing * v_t))
         self._pim = gtsam.PreintegratedImuMeasurements(self._params, self._bias)
         self._sum_dv = np.zeros(3)
@@ -673,7 +676,7 @@ class GraphBuilder:
         self._measurements(inc, frame, kf, np.asarray(pose.translation()), h_meas)
         if kf.prelaunch:
             self._pending.append(_Pending(kf, prev))
-        elif (self.cfg.wind_prior and self.launch_t_ns is not None
+        elif (self.cfg.graph.wind_prior and self.launch_t_ns is not None
               and prev.t_ns >= self.launch_t_ns):
             self._add_wind_prior(inc, prev, kf)
         self._release_due(inc, frame.t_ns)
@@ -707,20 +710,22 @@ class GraphBuilder:
         cfg = self.cfg
         kf = p.kf
         inc.factors.add(gtsam.PriorFactorVector(
-            kf.v, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, cfg.zero_velocity_sigma_mps)))
+            kf.v, np.zeros(3),
+            gtsam.noiseModel.Isotropic.Sigma(3, cfg.prelaunch.zero_velocity_sigma_mps)))
         if kf.index > 0:
             inc.factors.add(gtsam.GPSFactor(kf.x, np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(
-                3, cfg.prelaunch_position_sigma_m)))
-        if cfg.prelaunch_zero_rate and p.prev is not None:
+                3, cfg.prelaunch.position_sigma_m)))
+        if cfg.prelaunch.zero_rate and p.prev is not None:
             dt = kf.t_s - p.prev.t_s
-            sig = np.concatenate([np.full(3, cfg.zero_rate_sigma_rps * dt), np.full(3, 1.0)])
+            sig = np.concatenate([np.full(3, cfg.prelaunch.zero_rate_sigma_rps * dt),
+                                  np.full(3, 1.0)])
             inc.factors.add(gtsam.BetweenFactorPose3(p.prev.x, kf.x, gtsam.Pose3(),
                                                      gtsam.noiseModel.Diagonal.Sigmas(sig)))
         n = self.diagnostics
         n["prelaunch_priors"] = int(n["prelaunch_priors"] or 0) + 1
 
     def _release_due(self, inc: GraphIncrement, t_ns: int) -> None:
-        guard_ns = int(self.cfg.prelaunch_guard_s * _NS)
+        guard_ns = int(self.cfg.prelaunch.guard_s * _NS)
         keep: list[_Pending] = []
         for p in self._pending:
             if t_ns - p.kf.t_ns >= guard_ns:
@@ -732,7 +737,7 @@ class GraphBuilder:
     def _on_launch(self, inc: GraphIncrement) -> None:
         assert self.launch_t_ns is not None
         t_l = self.launch_t_ns
-        margin_ns = int(self.cfg.launch_margin_s * _NS)
+        margin_ns = int(self.cfg.prelaunch.launch_margin_s * _NS)
         keep: list[_Pending] = []
         dropped = 0
         for p in self._pending:
@@ -747,12 +752,12 @@ class GraphBuilder:
         d["prelaunch_priors_dropped"] = dropped
         # priors already released for keyframes after the (back-dated) launch: counted
         late = sum(1 for kf in self._recent if kf.t_ns >= t_l - margin_ns and kf.prelaunch
-                   and self._end_ns - kf.t_ns >= int(self.cfg.prelaunch_guard_s * _NS))
+                   and self._end_ns - kf.t_ns >= int(self.cfg.prelaunch.guard_s * _NS))
         d["prelaunch_priors_after_launch"] = late
         for kf in self._recent:
             if kf.t_ns >= t_l:
                 kf.prelaunch = False
-        if self.cfg.wind_prior:
+        if self.cfg.graph.wind_prior:
             post = [kf for kf in self._recent if kf.t_ns >= t_l]
             for a, b in zip(post[:-1], post[1:], strict=False):
                 self._add_wind_prior(inc, a, b)
@@ -760,6 +765,6 @@ class GraphBuilder:
     def _add_wind_prior(self, inc: GraphIncrement, a: Keyframe, b: Keyframe) -> None:
         cfg = self.cfg
         inc.factors.add(fac.make_gauss_markov_velocity_factor(
-            a.v, b.v, b.t_s - a.t_s, cfg.wind_prior_sigma_mps, cfg.wind_prior_tau_s))
+            a.v, b.v, b.t_s - a.t_s, cfg.graph.wind_prior_sigma_mps, cfg.graph.wind_prior_tau_s))
         d = self.diagnostics
         d["wind_prior_factors"] = int(d["wind_prior_factors"] or 0) + 1

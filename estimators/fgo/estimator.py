@@ -18,7 +18,7 @@ that turn those states into layer winds:
 
 Winds. A keyframe's wind sample is its velocity rotated from ``t`` to the local-level
 ``n`` at the sonde, ``v_n = C_tn^T v_t`` (u east, v north); its layer mean covariance is
-``(1/k^2) sum_ij C_i Sigma_ij C_j^T`` over up to ``covariance_keys_per_layer`` velocity
+``(1/k^2) sum_ij C_i Sigma_ij C_j^T`` over up to ``graph.covariance_keys_per_layer`` velocity
 keys spread through the layer (``Sigma_ij`` blocks of their joint marginal, ``C_i`` the
 2x3 east/north rows of ``C_tn^T`` at key ``i``). In live mode the joint marginal is taken
 when the layer completes in the *provisional* layer builder (so all of the layer's keys
@@ -38,7 +38,7 @@ Known limitations
   effect of the input's variation inside one keyframe interval.
 * Gravity is evaluated at the estimate (its position Jacobian, the Schuler coupling, is
   ignored; see :mod:`inswind.estimators.fgo.builder`); the model field is too, with its
-  position Jacobian in the magnetometer factor (``FactorGraphConfig.mag_field_gradient``).
+  position Jacobian in the magnetometer factor (``FactorGraphConfig.graph.mag_field_gradient``).
 * GTSAM's Coriolis correction uses the interval's start velocity: with the pendulum the
   velocity changes by up to ~1 m/s within a second, an error of 2 omega_ie x dv/2, up to
   7e-5 m/s^2 in one interval, zero-mean over swings.
@@ -257,7 +257,7 @@ class FactorGraphEstimator:
         diag.update(self._engine.diagnostics())
         diag.update(self._timings)
         for k, a in self.builder.adaptive.items():
-            diag[f"adaptive_scale_{k}"] = a.scale if self.cfg.adaptive_noise else 1.0
+            diag[f"adaptive_scale_{k}"] = a.scale if self.cfg.noise.adaptive else 1.0
         return FlightProfile(station_id=self._station_id, sonde_id=self._sonde_id,
                              estimator=self.name, finished=finished,
                              launch_t_ns=self.builder.launch_t_ns, layers=layers,

@@ -521,7 +521,7 @@ def make_linearised_pressure_height_factor(
     tangent plane by ``|dp_h|^2 / (2 R_E)`` for a horizontal shift ``dp_h`` of the
     estimate from ``p*``: 0.08 m at 1 km, 7.8 m at 10 km. The graph makes each factor at
     the predicted position and the batch solver re-makes it at its solution when
-    positions moved more than ``batch_refresh_min_shift_m`` (200 m: 3 mm).
+    positions moved more than ``batch.refresh_min_shift_m`` (200 m: 3 mm).
 
     Returns the factor and the 1 x 3 row ``u*^T`` that turns its 3-row unwhitened error
     into the scalar height residual (m).

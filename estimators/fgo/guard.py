@@ -35,7 +35,7 @@ class LiveGuard:
 
     Simplifications: the graph is not linear and the two marginals are at different
     linearisation points (``slack``); the fixed-lag estimate of a constant is a filter
-    estimate only approximately (the window smooths the last ``lag_s``). The measured
+    estimate only approximately (the window smooths the last ``live.lag_s``). The measured
     false-alarm rate is in docs/live-smoother.md. The inflation is an order of
     magnitude, not the error: a drift that does not pass through the constants is not
     caught.

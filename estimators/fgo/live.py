@@ -1,7 +1,7 @@
 """The live engine: GTSAM's incremental fixed-lag smoother over the builder's increments.
 
 Each increment goes to a GTSAM ``IncrementalFixedLagSmoother`` (ISAM2 with QR
-factorisation, window ``lag_s``). A keyframe's estimate is final when it is about to
+factorisation, window ``live.lag_s``). A keyframe's estimate is final when it is about to
 leave the window (:meth:`FixedLagEngine.settle`). If the smoother raises (upstream
 reports marginalisation failures: borglab/gtsam PR #1795, issue #1976), the window is
 rebuilt in a fresh smoother from the factors still in it and priors at the last
@@ -98,20 +98,20 @@ class FixedLagEngine:
         p.setFactorization("QR")
         c = self.cfg
         thr = gtsam.ISAM2ThresholdMap()  # per variable type; every key's char must be in it
-        thr.insert(("x", np.array([c.relinearize_threshold] * 3
-                                  + [c.relinearize_position_m] * 3)))  # Pose3: [rot, pos]
-        thr.insert(("v", np.full(3, c.relinearize_velocity_mps)))
-        thr.insert(("b", np.full(6, c.relinearize_threshold)))
+        thr.insert(("x", np.array([c.live.relinearize_threshold] * 3
+                                  + [c.live.relinearize_position_m] * 3)))  # Pose3: [rot, pos]
+        thr.insert(("v", np.full(3, c.live.relinearize_velocity_mps)))
+        thr.insert(("b", np.full(6, c.live.relinearize_threshold)))
         for key in self.b.global_keys():  # the flight constants (builder.py), by their size
             ch = chr(gtsam.Symbol(key).chr())
-            thr.insert((ch, np.full(len(self.b.global_sigmas(key)), c.relinearize_threshold)))
+            thr.insert((ch, np.full(len(self.b.global_sigmas(key)), c.live.relinearize_threshold)))
         p.setRelinearizeThreshold(thr)
-        p.relinearizeSkip = self.cfg.relinearize_skip
+        p.relinearizeSkip = self.cfg.live.relinearize_skip
         p.findUnusedFactorSlots = True
         return p
 
     def _new_incremental(self) -> Any:
-        return gtsam.IncrementalFixedLagSmoother(self.cfg.lag_s, self._isam_params())
+        return gtsam.IncrementalFixedLagSmoother(self.cfg.live.lag_s, self._isam_params())
 
     # -- updates ---------------------------------------------------------------------------
     def _sonde_phase(self) -> float:
@@ -124,15 +124,15 @@ class FixedLagEngine:
         """Update the smoother with ``inc``; the new keyframe's state (at the launch:
         every post-launch keyframe still in the window) is returned as provisional."""
         t0 = time.perf_counter()
-        if self._n_updates == 0 and self.cfg.relinearize_skip > 1:
-            # iSAM2 relinearises on every relinearize_skip-th update, counted from the
+        if self._n_updates == 0 and self.cfg.live.relinearize_skip > 1:
+            # iSAM2 relinearises on every live.relinearize_skip-th update, counted from the
             # smoother's first: empty updates shift that count by a per-sonde phase, so a
             # station's sondes switched on in the same second do not all relinearise in
             # the same second (measured: 120 identical flights, p99 ack latency ~1 s in
             # the seconds where they did). Half a period away from the sonde's
             # marginalisation blocks (:meth:`_block`), so the two never share an update.
             phase = (self._sonde_phase() + 0.5) % 1.0
-            for _ in range(int(phase * self.cfg.relinearize_skip)):
+            for _ in range(int(phase * self.cfg.live.relinearize_skip)):
                 self.smoother.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), {})
         self._n_updates += 1
         g = inc.graph()
@@ -151,7 +151,7 @@ class FixedLagEngine:
         self.estimate = est
         t_now = max(ts.values()) if ts else (self.window[-1].kf.t_s if self.window else 0.0)
         self.buffer.append((t_now, inc))
-        keep_s = self.cfg.lag_s + self.cfg.marginalize_every_s + 10.0
+        keep_s = self.cfg.live.lag_s + self.cfg.live.marginalize_every_s + 10.0
         while self.buffer and self.buffer[0][0] < t_now - keep_s:
             self.buffer.popleft()
         self._t_now = t_now
@@ -192,7 +192,7 @@ class FixedLagEngine:
         sondes that were switched on in the same second does not marginalise all of them
         in the same second (a marginalising update costs ~5x an ordinary one).
         """
-        b = self.cfg.marginalize_every_s
+        b = self.cfg.live.marginalize_every_s
         if b <= 0.0:
             return t_s
         if self._phase_s is None:
@@ -205,9 +205,9 @@ class FixedLagEngine:
         The smoother marginalises keys stamped before ``latest stamp - lag_s``; the next
         update's latest stamp is that of ``t_now + spacing`` (stamps: :meth:`_block`).
         """
-        spacing = (1.0 / self.cfg.keyframe_rate_hz if self.b.launch_t_ns is not None
-                   else self.cfg.prelaunch_keyframe_s)
-        limit = self._block(t_now + spacing + 0.25) - self.cfg.lag_s
+        spacing = (1.0 / self.cfg.graph.keyframe_rate_hz if self.b.launch_t_ns is not None
+                   else self.cfg.prelaunch.keyframe_s)
+        limit = self._block(t_now + spacing + 0.25) - self.cfg.live.lag_s
         out: list[KeyframeState] = []
         est = self.estimate
         assert est is not None
@@ -273,7 +273,7 @@ class FixedLagEngine:
         kfs = [e.kf for e in self.window if t0_ns <= e.kf.t_ns <= t1_ns and est.exists(e.kf.v)]
         if not kfs:
             return None
-        sel = select_keyframes(kfs, self.cfg.covariance_keys_per_layer)
+        sel = select_keyframes(kfs, self.cfg.graph.covariance_keys_per_layer)
         gkeys = ([k for k in self.b.global_keys() if est.exists(k)]
                  if self.guard is not None else [])
         if self.cov is None:
@@ -370,7 +370,7 @@ class FixedLagEngine:
             lm = gtsam.LevenbergMarquardtParams()
             lm.setMaxIterations(20)
             lm.setLinearSolverType("MULTIFRONTAL_QR")
-            self.smoother = gtsam.BatchFixedLagSmoother(self.cfg.lag_s, lm)
+            self.smoother = gtsam.BatchFixedLagSmoother(self.cfg.live.lag_s, lm)
             self.kind = "batch"
         self.smoother.update(graph, values, {k: self._block(v) for k, v in ts.items()})
 

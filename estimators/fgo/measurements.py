@@ -59,7 +59,7 @@ class MeasurementContext:
 
     @property
     def robust(self) -> fac.RobustKernel:
-        return self.config.robust_kernel
+        return self.config.noise.robust_kernel
 
 
 MeasurementFactory = Callable[[MeasurementContext], list[MeasurementRecord]]
@@ -117,11 +117,11 @@ def _baro_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
         atmosphere.temperature_k(atmosphere.geopotential_from_pressure(kf.p_pa)))
     sigma = fac.pressure_height_sigma_m(
         kf.p_pa, temp, ctx.p0_pa, ctx.h_meas_m - ctx.origin.h0_m, ctx.noise.baro_sigma_pa,
-        ctx.noise.baro_bias_sigma_pa, cfg.baro_model_floor_m, cfg.baro_model_frac)
+        ctx.noise.baro_bias_sigma_pa, cfg.noise.baro_model_floor_m, cfg.noise.baro_model_frac)
     h_meas = ctx.h_meas_m
-    origin, key, robust = ctx.origin, kf.x, cfg.robust_kernel
+    origin, key, robust = ctx.origin, kf.x, cfg.noise.robust_kernel
 
-    if cfg.baro_factor == "exact":
+    if cfg.graph.baro_factor == "exact":
         def make(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
             return fac.make_pressure_height_factor(key, h_meas, sigma * scale, origin, robust)
 
@@ -169,29 +169,29 @@ def mean_magnetometer(frame: TelemetryFrame, average: bool) -> tuple[FloatArray,
 
 
 def estimates_field_error(cfg: FactorGraphConfig) -> bool:
-    return cfg.estimate_field_error and "mag" in cfg.measurements
+    return cfg.graph.estimate_field_error and "mag" in cfg.measurements
 
 
 def field_error_magnitude_only(cfg: FactorGraphConfig, noise: SensorNoise) -> bool:
     """Whether the field-error prior is along the launch-site field only
-    (:class:`FactorGraphConfig`, ``estimate_field_error``).
+    (:class:`FactorGraphConfig`, ``graph.estimate_field_error``).
 
     The 3-D prior is there to let the model field's direction stand in for the
     spin-averaged effect of the magnetometer's body-fixed scale-factor and misalignment
     errors. Where what the calibration leaves of them at the field
     (``noise.mag_axis_error_t``, from :func:`~inswind.models.sensors.residual_spec`) is
-    below the model field's own uncertainty ``field_model_sigma_t``, there is no such
+    below the model field's own uncertainty ``noise.field_model_sigma_t``, there is no such
     effect to absorb and the free direction only adds the rotation of the field that the
     magnetometer factor cannot tell from a rotation of the sonde: magnitude only. That
     holds for ``ground_calibrated`` (no axis errors) and for ``factory`` (HMC5883L: 0.2 %
     and 1 mrad, 0.11 uT at 50 uT against 0.15 uT); ``none`` (2 % gain tolerance, 1 uT)
     keeps the 3-D prior.
     """
-    return noise.mag_axis_error_t < cfg.field_model_sigma_t
+    return noise.mag_axis_error_t < cfg.noise.field_model_sigma_t
 
 
 def estimates_mag_axis_error(cfg: FactorGraphConfig) -> bool:
-    return (cfg.estimate_mag_axis_error and cfg.calibration != "ground_calibrated"
+    return (cfg.graph.estimate_mag_axis_error and cfg.calibration != "ground_calibrated"
             and "mag" in cfg.measurements)
 
 
@@ -212,10 +212,10 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     ax = MAG_AXIS_ERROR_KEY if estimates_mag_axis_error(cfg) else None
     axis_white = 0.0 if ax is not None else noise.mag_axis_error_t
     sigma = math.sqrt(noise.mag_sample_sigma_t**2 / n + axis_white**2
-                      + cfg.mag_disturbance_t**2)
-    hi = HARD_IRON_KEY if cfg.estimate_hard_iron else None
+                      + cfg.noise.mag_disturbance_t**2)
+    hi = HARD_IRON_KEY if cfg.graph.estimate_hard_iron else None
     fe = FIELD_ERROR_KEY if estimates_field_error(cfg) else None
-    key, robust, field_ = kf.x, cfg.robust_kernel, ctx.field
+    key, robust, field_ = kf.x, cfg.noise.robust_kernel, ctx.field
     memo: list[Any] = [None, None]  # the last (position, field): params follows make
 
     def field_at(p_t: FloatArray) -> FloatArray:
@@ -224,7 +224,7 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
             memo[0], memo[1] = p, field_.b_t(p_t)
         return memo[1]  # type: ignore[no-any-return]
 
-    grad = cfg.mag_field_gradient
+    grad = cfg.graph.mag_field_gradient
 
     def make(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
         b_t = field_at(p_t)
@@ -294,5 +294,5 @@ def _tracking_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
         r_est = float(np.linalg.norm(ctx.p_t_est))
     f, U, sig = fac.make_tracking_factor(
         ctx.keyframe.x, az, el, math.radians(tr.sigma_angle_deg), r_est, tr.range_m,
-        tr.sigma_range_m, ctx.config.robust_kernel)
+        tr.sigma_range_m, ctx.config.noise.robust_kernel)
     return [MeasurementRecord("tracking", ctx.keyframe.index, f, sig, project=lambda _f: U)]

@@ -125,7 +125,7 @@ class SensorNoise:
           random walk matched at one hour would be far too loose at one minute). When the
           frames carry the sensor temperature the coefficients are variables instead, with
           ``bias_tempco_per_k`` as prior, and this share is dropped.
-          With ``FactorGraphConfig.bias_gauss_markov`` a triad whose driving noise is the
+          With ``FactorGraphConfig.graph.bias_gauss_markov`` a triad whose driving noise is the
           Gauss-Markov term alone (no rate random walk, the temperature share removed by
           the temperature-coefficient variable or zero) keeps the datasheet's process
           instead: ``acc_gm_sigma``/``acc_gm_tau_s`` (:class:`GraphBuilder`).
