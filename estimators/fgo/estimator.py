@@ -67,7 +67,7 @@ from inswind.estimators.base import FlightProfile, LayerWind
 from inswind.estimators.fgo.batch import BatchEngine
 from inswind.estimators.fgo.builder import GraphBuilder
 from inswind.estimators.fgo.config import FactorGraphConfig
-from inswind.estimators.fgo.engine import KeyframeState, en_rows_at
+from inswind.estimators.fgo.engine import Engine, KeyframeState, en_rows_at
 from inswind.estimators.fgo.live import FixedLagEngine
 from inswind.estimators.fgo.records import Keyframe
 from inswind.estimators.layers import LayerBuilder
@@ -130,9 +130,9 @@ class FactorGraphEstimator:
             "mode": config.mode, "keyframes": 0, "smoother_fallbacks": 0,
             "layer_cov_fallbacks": 0, "frames": 0, "frames_out_of_order": 0,
         }
-        self._engine: FixedLagEngine | BatchEngine = (
-            FixedLagEngine(config, self.builder) if config.mode == "fixed_lag"
-            else BatchEngine(config, self.builder))
+        self._engine: Engine = (FixedLagEngine(config, self.builder)
+                                if config.mode == "fixed_lag"
+                                else BatchEngine(config, self.builder))
 
     # -- StreamingWindEstimator ------------------------------------------------------------
     def push(self, frame: TelemetryFrame) -> list[LayerWind]:
