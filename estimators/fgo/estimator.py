@@ -175,7 +175,7 @@ class FactorGraphEstimator:
             self._add_states(final, self._final, record=True)
             if self._final is not None:
                 self._final.flush()
-            if self.cfg.mode == "batch" and upd.final:
+            if "batch_total_s" in self._engine.diagnostics():  # the batch solved
                 t2 = time.perf_counter()
                 self._timings = {"batch_layers_s": t2 - t1, "batch_total_s": t2 - t0}
             self._finished = self._profile(True)
