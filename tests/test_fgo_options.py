@@ -144,3 +144,36 @@ def test_marginalisation_blocks(frames) -> None:  # type: ignore[no-untyped-def]
     assert all(math.isclose((s - eng._block(0.0)) % 10.0, 0.0, abs_tol=1e-6)  # noqa: SLF001
                or math.isclose((s - eng._block(0.0)) % 10.0, 10.0, abs_tol=1e-6)
                for s in stamps)
+
+
+def test_wgs84_geopotential_option_converts_with_normal_gravity(frames) -> None:  # type: ignore[no-untyped-def]
+    us, _ = _build(frames[:3])
+    wg, _ = _build(frames[:3], graph=GraphConfig(geopotential_model="wgs84"))
+    assert us.origin is not None and wg.origin is not None
+    p_t = np.zeros(3)
+    z0_us, z0_wg = us.z0_geop_m, wg.z0_geop_m  # the station's geopotential height
+    dz = 20000.0
+    # both return the station's ellipsoidal height at the station's geopotential
+    assert us.h_meas(z0_us, p_t) == pytest.approx(us.origin.h0_m, abs=1e-6)
+    assert wg.h_meas(z0_wg, p_t) == pytest.approx(wg.origin.h0_m, abs=1e-6)
+    # 20 km' above it: WGS-84 normal gravity at the station latitude (Somigliana, below
+    # g0 = 9.80665 m/s^2 equatorward of 45.5 deg) makes the same geopotential step longer
+    lat = wg.origin.lat0_rad
+    s2 = math.sin(lat) ** 2
+    gamma0 = 9.7803253359 * (1 + 0.00193185265241 * s2) / math.sqrt(1 - 0.00669437999013 * s2)
+    step_us = us.h_meas(z0_us + dz, p_t) - us.origin.h0_m
+    step_wg = wg.h_meas(z0_wg + dz, p_t) - wg.origin.h0_m
+    # ussa76: Z = r0 H / (r0 - H) from the station up; wgs84: H g0 / gamma0 to first order
+    # (the free-air decrease of gravity adds ~ dz^2 / R, the same in both to 5e-4)
+    assert step_wg / step_us == pytest.approx(9.80665 / gamma0, rel=5e-4)
+
+
+def test_keyframe_rate_sets_the_spacing_after_launch() -> None:
+    frames = synthetic_flight(static_s=40, ascent_s=60)[0]
+    spacing = {}
+    for rate in (1.0, 0.5):
+        _, incs = _build(frames, graph=GraphConfig(keyframe_rate_hz=rate))
+        t = [inc.keyframe.t_ns * 1e-9 for inc in incs if inc.keyframe is not None]
+        spacing[rate] = float(np.median(np.diff(t[-10:])))
+    assert spacing[1.0] == pytest.approx(1.0, abs=1e-6)
+    assert spacing[0.5] == pytest.approx(2.0, abs=1e-6)
