@@ -710,6 +710,6 @@ def test_sensor_noise_takes_the_calibrations_residuals() -> None:
     assert not np.any(n.gyro_axis_sigma) and not np.any(n.acc_axis_sigma)
     b = GraphBuilder(FactorGraphConfig(calibration="ground_calibrated", sensor_suite="paper"))
     assert b.imu_axis_sigma().size == 0  # IMU_AXIS_KEY keeps only the turn-on biases
-    assert b.imu_constant_size() == 6    # (FactorGraphConfig.graph.bias_gauss_markov)
+    assert b.imu_constant_size() == 6    # (FactorGraphConfig.graph.bias_model)
     # the white noise is the datasheet's (no scale-factor inflation) whatever the calibration
     np.testing.assert_allclose(SensorNoise.from_suite(paper, "none").gyro_psd, n.gyro_psd)

@@ -1,4 +1,4 @@
-"""The Gauss-Markov in-run bias of the factor graph (FactorGraphConfig.graph.bias_gauss_markov):
+"""The Gauss-Markov in-run bias of the factor graph (FactorGraphConfig.graph.bias_model):
 the bias-evolution factor against an independent formula and numerical derivatives, its
 covariance against the closed form of a first-order Gauss-Markov process, and where the
 builder applies it."""
@@ -157,6 +157,6 @@ def test_builder_applies_gauss_markov_where_the_drive_is_gauss_markov_alone() ->
     ind._tempco_on = True  # noqa: SLF001 (the first frame's decision, set by hand)
     assert np.all(ind.gm_phi(1.0) < 1.0)
     off = GraphBuilder(FactorGraphConfig(calibration="factory", sensor_suite="tactical",
-                                         graph=GraphConfig(bias_gauss_markov=False)))
+                                         graph=GraphConfig(bias_model="random_walk")))
     assert not off.gm_on and off.imu_constant_size() == 6
     np.testing.assert_allclose(off.gm_phi(1.0), 1.0)

@@ -50,7 +50,14 @@ from inswind.estimators.fgo.measurements import (
     MeasurementContext,
     register_measurement,
 )
-from inswind.estimators.fgo.noise import SensorNoise, axis_error_mask
+from inswind.estimators.fgo.noise import (
+    BIAS_FLICKER_HORIZON_S,
+    BIAS_MODELS,
+    BiasModel,
+    SensorNoise,
+    axis_error_mask,
+    in_run_bias_gm,
+)
 from inswind.estimators.fgo.records import GraphIncrement, Keyframe, MeasurementRecord
 from inswind.estimators.fgo.solver import (
     ConsistentMarginals,
@@ -71,6 +78,10 @@ __all__ = [
     "apply_overrides",
     "SensorNoise",
     "axis_error_mask",
+    "in_run_bias_gm",
+    "BiasModel",
+    "BIAS_MODELS",
+    "BIAS_FLICKER_HORIZON_S",
     "WindSample",
     "GraphBuilder",
     "Engine",

@@ -164,7 +164,8 @@ class GraphBuilder:
 
     def __init__(self, config: FactorGraphConfig) -> None:
         self.cfg = config
-        self.noise = SensorNoise.from_suite(config.suite(), config.calibration)
+        self.noise = SensorNoise.from_suite(config.suite(), config.calibration,
+                                            bias_model=config.graph.bias_model)
         self.launch = LaunchDetector(config.launch)
         self.launch_t_ns: int | None = None
         self.origin: fac.TangentOrigin | None = None
@@ -224,9 +225,9 @@ class GraphBuilder:
         self._mean_temp_prev = 0.0
         self._temp0_k = 0.0
         # Gauss-Markov in-run bias around a turn-on bias held in IMU_AXIS_KEY
-        # (FactorGraphConfig.graph.bias_gauss_markov)
-        self.gm_on = bool(config.graph.bias_gauss_markov and (self.noise.acc_gm_tau_s > 0.0
-                                                        or self.noise.gyro_gm_tau_s > 0.0))
+        # (FactorGraphConfig.graph.bias_model)
+        self.gm_on = bool(config.graph.bias_model != "random_walk"
+                          and (self.noise.acc_gm_tau_s > 0.0 or self.noise.gyro_gm_tau_s > 0.0))
 
     # -- public --------------------------------------------------------------------------
     @property

@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 from inswind.estimators.fgo import factors as fac
 from inswind.estimators.fgo.measurements import MEASUREMENT_FACTORIES
+from inswind.estimators.fgo.noise import BIAS_MODELS, BiasModel
 from inswind.estimators.launch import LaunchConfig
 from inswind.estimators.layers import LayerConfig
 from inswind.models.sensors import CALIBRATIONS, Calibration, SensorSuite, get_suite
@@ -154,14 +155,27 @@ class GraphConfig:
         the exact ellipsoidal height at every evaluation (the reference).
     geopotential_model : {"ussa76", "wgs84"}
         Geopotential -> ellipsoidal height conversion of the pressure height.
-    bias_gauss_markov : bool
-        Model the IMU's in-run bias as the datasheet's first-order Gauss-Markov process
-        (``B_k - c = phi (B_{k-1} - c) + w``, ``phi = exp(-dt / tau)``, ``w`` of variance
-        ``sigma_GM^2 (1 - phi^2)``) around a flight-constant turn-on bias ``c`` (six more
-        entries of ``IMU_AXIS_KEY``), for each triad whose bias drive is the Gauss-Markov
-        term alone. Off: a random walk of the same driving PSD ``2 sigma_GM^2 / tau``,
-        whose spread grows without bound (after one hour ``sqrt(2 * 3600 / tau)`` times
-        ``sigma_GM``) where the real bias stays within ``sigma_GM``.
+    bias_model : {"gauss_markov", "random_walk", "flicker_envelope"}
+        The IMU's in-run bias. ``"gauss_markov"`` (default) and ``"flicker_envelope"``:
+        a first-order Gauss-Markov process (``B_k - c = phi (B_{k-1} - c) + w``, ``phi =
+        exp(-dt / tau)``, ``w`` of variance ``sigma^2 (1 - phi^2)``) around a
+        flight-constant turn-on bias ``c`` (six more entries of ``IMU_AXIS_KEY``, prior
+        :attr:`~inswind.estimators.fgo.noise.SensorNoise.acc_turn_on_sigma`), for each
+        triad whose bias drive is the Gauss-Markov term alone; ``(sigma, tau)`` from
+        :func:`~inswind.estimators.fgo.noise.in_run_bias_gm`.
+        ``"gauss_markov"`` is the datasheet's single term (the simulator's default bias),
+        whose Allan deviation falls below the datasheet bias instability beyond
+        ``1.9 tau``; under a flicker floor that keeps wandering there (the simulator's
+        ``bias_instability="flicker"``) the live smoother is overconfident mid-flight
+        with tactical parts (docs/live-smoother.md). ``"flicker_envelope"`` keeps the
+        datasheet drive and lengthens the correlation time until the Allan deviation
+        stays at or above the bias instability out to a flight (2 h): honest under that
+        flicker floor with tactical parts, but with industrial parts under the
+        single-term bias the live smoother's coverage falls (docs/fgo-error-model.md,
+        "A bias model for a flicker floor"). ``"random_walk"``: a random walk of the same
+        driving PSD ``2 sigma_GM^2 / tau``, whose spread grows without bound (after one
+        hour ``sqrt(2 * 3600 / tau)`` times ``sigma_GM``: 6.7 for the tactical HG4930, tau
+        159 s; 16.5 for the industrial ADIS16470, tau 26 s).
     wind_prior : bool
         Gauss-Markov prior on the horizontal velocity between post-launch keyframes
         (climatology, not a measurement; reported in the diagnostics).
@@ -179,7 +193,7 @@ class GraphConfig:
     field_model: Literal["wmm", "launch_site"] = "wmm"
     baro_factor: Literal["linearised", "exact"] = "linearised"
     geopotential_model: fac.GeopotentialModel = "ussa76"
-    bias_gauss_markov: bool = True
+    bias_model: BiasModel = "gauss_markov"
     wind_prior: bool = False
     wind_prior_sigma_mps: float = 10.0
     wind_prior_tau_s: float = 600.0
@@ -197,6 +211,9 @@ class GraphConfig:
         if self.geopotential_model not in ("ussa76", "wgs84"):
             raise ValueError(f"geopotential_model must be 'ussa76' or 'wgs84', got "
                              f"{self.geopotential_model!r}")
+        if self.bias_model not in BIAS_MODELS:
+            raise ValueError(f"bias_model must be one of {BIAS_MODELS}, got "
+                             f"{self.bias_model!r}")
         _positive("wind_prior_sigma_mps", self.wind_prior_sigma_mps)
         _positive("wind_prior_tau_s", self.wind_prior_tau_s)
         if self.covariance_keys_per_layer < 1:

@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from inswind.models.sensors import Calibration, SensorSuite, residual_suite
+from inswind.models.allan import GM_ADEV_PEAK_FACTOR, gauss_markov_adev
+from inswind.models.sensors import Calibration, SensorSuite, TriadSpec, residual_suite
 
-__all__ = ["axis_error_mask", "SensorNoise"]
+__all__ = ["axis_error_mask", "SensorNoise", "in_run_bias_gm", "BiasModel", "BIAS_MODELS",
+           "BIAS_FLICKER_HORIZON_S"]
 
 FloatArray = NDArray[np.float64]
 
@@ -27,6 +30,69 @@ def axis_error_mask(scale_factor_sigma: float, misalignment_sigma_rad: float) ->
     sig = np.full((3, 3), float(misalignment_sigma_rad))
     np.fill_diagonal(sig, float(scale_factor_sigma))
     return sig.reshape(9)
+
+
+BiasModel = Literal["gauss_markov", "random_walk", "flicker_envelope"]
+BIAS_MODELS: tuple[str, ...] = ("gauss_markov", "random_walk", "flicker_envelope")
+#: Averaging time (s) up to which the ``flicker_envelope`` bias keeps the datasheet bias
+#: instability: a radiosonde's ascent to burst (about 30-35 km at 5 m/s, under 2 h).
+BIAS_FLICKER_HORIZON_S = 7200.0
+
+
+def in_run_bias_gm(spec: TriadSpec, bias_model: BiasModel = "gauss_markov",
+                   horizon_s: float = BIAS_FLICKER_HORIZON_S) -> tuple[float, float]:
+    """Stationary 1-sigma and correlation time (unit of the triad, s) of the first-order
+    Gauss-Markov in-run bias the graph models (``FactorGraphConfig.graph.bias_model``).
+
+    ``"gauss_markov"`` and ``"random_walk"``: the datasheet's term, ``sigma_GM =
+    bias_instability_sigma``, ``tau = bias_tau_s`` (a Gauss-Markov process whose Allan
+    deviation peaks at the datasheet bias instability ``B = 0.6174 sigma_GM`` at
+    ``tau_min = 1.8926 tau`` and falls as ``sqrt(2 tau / t)`` beyond it, [IEEE952] Annex C).
+
+    ``"flicker_envelope"``: a real sensor's Allan deviation stays near ``B`` from
+    ``tau_min`` out to hours (flicker noise, a flat floor), where the single term has
+    fallen (tactical HG4930 at 1 h: 0.46 B). The graph's term keeps the datasheet's
+    driving PSD ``q = 2 sigma_GM^2 / tau`` (so the bias moves as fast as the datasheet says
+    over seconds to minutes) and lengthens the correlation time to the ``T'`` at which its
+    Allan deviation reaches the floor at ``horizon_s``::
+
+        ADEV_GM(horizon_s; sigma', T') = B,   sigma'^2 = q T' / 2,
+
+    solved by bisection in ``log T'``. Its spectrum ``q / ((2 pi f)^2 + 1 / T'^2)`` is at or
+    above the datasheet term's at every frequency (``T' >= tau``, the same ``q``), so its
+    Allan deviation and variance growth are never below the datasheet term's (a linear
+    estimator built on it is conservative under the single term), and its Allan
+    deviation, unimodal in ``t``, is at or above ``B`` on all of ``[tau_min,
+    horizon_s]``: it envelopes the flat floor.
+    A random walk alone reaches ``B`` at ``horizon_s`` with ``K = B sqrt(3 / horizon_s)``
+    and stays below ``B`` before; the random walk of the datasheet drive instead exceeds
+    ``B`` from ``t = 3 B^2 / q`` on and ends ``sqrt(q horizon_s / 3) / B`` above it (8.9 for
+    the HG4930 at 2 h). ``T' = tau`` where the datasheet term already reaches ``B`` at
+    ``horizon_s``; ``(0, 0)`` without a Gauss-Markov term.
+    """
+    sigma, tau = float(spec.bias_instability_sigma), float(spec.bias_tau_s)
+    if sigma <= 0.0:
+        return 0.0, 0.0
+    if bias_model != "flicker_envelope":
+        return sigma, tau
+    if not horizon_s > 0.0:
+        raise ValueError(f"horizon_s must be > 0, got {horizon_s}")
+    floor, q = GM_ADEV_PEAK_FACTOR * sigma, 2.0 * sigma**2 / tau
+
+    def adev(t_c: float) -> float:
+        return float(gauss_markov_adev(horizon_s, math.sqrt(q * t_c / 2.0), t_c))
+
+    if adev(tau) >= floor:
+        return sigma, tau
+    # the random-walk limit sqrt(q h / 3) exceeds B for h > 0.572 tau, so a root exists
+    lo, hi = math.log(tau), math.log(tau)
+    while adev(math.exp(hi)) < floor:
+        hi += math.log(4.0)
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if adev(math.exp(mid)) < floor else (lo, mid)
+    t_c = math.exp(hi)
+    return math.sqrt(q * t_c / 2.0), t_c
 
 
 @dataclass(frozen=True)
@@ -60,7 +126,8 @@ class SensorNoise:
         The share of ``*_bias_rw_psd`` that stands for the temperature drift; the graph
         removes it when the temperature coefficients are variables.
     acc_gm_sigma, gyro_gm_sigma : ndarray (3,)
-        Stationary 1-sigma of the datasheet's first-order Gauss-Markov in-run bias.
+        Stationary 1-sigma of the first-order Gauss-Markov in-run bias the graph models
+        (:func:`in_run_bias_gm`: the datasheet's term, or its flicker envelope).
     acc_gm_tau_s, gyro_gm_tau_s : float
         Its correlation time (s; 0: no Gauss-Markov term).
     acc_bias_rw_other_psd, gyro_bias_rw_other_psd : ndarray (3,)
@@ -108,6 +175,8 @@ class SensorNoise:
         ground_temp_offset_k: float = 15.0,
         internal_temp_change_k: float = 30.0,
         field_t: float = 50e-6,
+        bias_model: BiasModel = "gauss_markov",
+        bias_flicker_horizon_s: float = BIAS_FLICKER_HORIZON_S,
     ) -> SensorNoise:
         """Map datasheet values (:mod:`inswind.models.sensors`) and the calibration
         residuals (:func:`inswind.models.sensors.residual_spec`) to the graph's noise.
@@ -125,10 +194,12 @@ class SensorNoise:
           random walk matched at one hour would be far too loose at one minute). When the
           frames carry the sensor temperature the coefficients are variables instead, with
           ``bias_tempco_per_k`` as prior, and this share is dropped.
-          With ``FactorGraphConfig.graph.bias_gauss_markov`` a triad whose driving noise is the
-          Gauss-Markov term alone (no rate random walk, the temperature share removed by
-          the temperature-coefficient variable or zero) keeps the datasheet's process
-          instead: ``acc_gm_sigma``/``acc_gm_tau_s`` (:class:`GraphBuilder`).
+          Unless ``FactorGraphConfig.graph.bias_model`` is ``"random_walk"``, a triad whose
+          driving noise is the Gauss-Markov term alone (no rate random walk, the
+          temperature share removed by the temperature-coefficient variable or zero) keeps
+          a Gauss-Markov process instead: ``acc_gm_sigma``/``acc_gm_tau_s``
+          (:func:`in_run_bias_gm` with ``bias_model`` and ``bias_flicker_horizon_s``;
+          the same drive ``2 sigma_GM^2 / tau`` with either, :class:`GraphBuilder`).
         * Bias at power-up: ``sqrt(b_on^2 + sigma_GM^2 + (tempco * dT_ground)^2)`` with
           ``b_on`` the calibration's residual turn-on bias; ``dT_ground`` =
           ``ground_temp_offset_k`` between the datasheet 25 degC and the sonde's internal
@@ -151,12 +222,12 @@ class SensorNoise:
                             * drift_horizon_s)
             rw += rw_tc
             on = cal_spec.turn_on_bias_sigma_xyz()
-            b0_sq = (on**2 + spec.bias_instability_sigma**2
+            gm_sigma, gm_tau = in_run_bias_gm(spec, bias_model, bias_flicker_horizon_s)
+            b0_sq = (on**2 + gm_sigma**2
                      + (spec.bias_tempco_per_k * ground_temp_offset_k) ** 2)
             axis = axis_error_mask(cal_spec.scale_factor_sigma, cal_spec.misalignment_sigma_rad)
             tc = np.full(3, spec.bias_tempco_per_k)
-            gm = (np.full(3, spec.bias_instability_sigma), spec.bias_tau_s
-                  if spec.bias_instability_sigma > 0.0 else 0.0,
+            gm = (np.full(3, gm_sigma), gm_tau,
                   np.full(3, spec.bias_rw_density**2),
                   np.maximum(np.sqrt(on**2 + (spec.bias_tempco_per_k * ground_temp_offset_k)
                                      ** 2), 1e-9))
