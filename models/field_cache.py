@@ -115,12 +115,12 @@ class FieldCache:
             lat, lon, _ = self._o.geodetic(p)
             return np.asarray(earth.C_tn(lat, lon, self._o.lat0_rad, self._o.lon0_rad)
                               ) @ self._b_n0
-        if max(abs(float(c)) for c in p) > self._lattice_m:  # diverged: one direct call
+        x, y, z = p.tolist()
+        if max(abs(x), abs(y), abs(z)) > self._lattice_m:  # diverged: one direct call
             self.evaluations += 1
             o = self._o
             return np.asarray(geomagnetic.field_t(p, o.lat0_rad, o.lon0_rad, o.h0_m,
                                                   self._year), dtype=float)
-        x, y, z = p.tolist()
         qx, qy, qz = x / self._cell[0], y / self._cell[1], z / self._cell[2]
         ix, iy, iz = math.floor(qx), math.floor(qy), math.floor(qz)
         fx, fy, fz = qx - ix, qy - iy, qz - iz

@@ -662,7 +662,8 @@ def make_gauss_markov_velocity_factor(
 def axis_error_jacobian(x_b: FloatArray, idx: NDArray[np.integer[Any]]) -> FloatArray:
     """``d(K x)/dk`` (3, len(idx)) for the row-major entries ``idx`` of a 3 x 3 matrix
     ``K``: ``(K x)_i = sum_j K_ij x_j``, so entry ``3 i + j`` has ``x_j`` in row ``i``."""
-    full = np.kron(np.eye(3), np.asarray(x_b, dtype=float)[None, :])
+    # np.kron(I_3, x^T) as one outer product (the same products, without kron's overhead)
+    full = np.multiply.outer(np.eye(3), np.asarray(x_b, dtype=float)).reshape(3, 9)
     return full[:, np.asarray(idx, dtype=int)]
 
 

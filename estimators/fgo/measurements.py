@@ -216,28 +216,29 @@ def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     hi = HARD_IRON_KEY if cfg.graph.estimate_hard_iron else None
     fe = FIELD_ERROR_KEY if estimates_field_error(cfg) else None
     key, robust, field_ = kf.x, cfg.noise.robust_kernel, ctx.field
-    memo: list[Any] = [None, None]  # the last (position, field): params follows make
+    grad = cfg.graph.mag_field_gradient
+    # the last (position, field, gradient): the batch asks for params (each solver and the
+    # marginals) at the position its last make used, and the gradient is 6 field lookups
+    memo: list[Any] = [None, None, None]
 
-    def field_at(p_t: FloatArray) -> FloatArray:
+    def field_at(p_t: FloatArray) -> tuple[FloatArray, FloatArray | None]:
         p = tuple(float(c) for c in p_t)
         if memo[0] != p:
             memo[0], memo[1] = p, field_.b_t(p_t)
-        return memo[1]  # type: ignore[no-any-return]
-
-    grad = cfg.graph.mag_field_gradient
+            memo[2] = field_gradient(field_, p_t) if grad else None
+        return memo[1], memo[2]
 
     def make(scale: float, p_t: FloatArray) -> gtsam.NoiseModelFactor:
-        b_t = field_at(p_t)
+        b_t, G = field_at(p_t)
         return fac.make_magnetometer_factor(key, m_b, b_t, sigma * scale,
                                             hard_iron_key=hi, M_hi=M, field_error_key=fe,
                                             robust=robust, axis_error_key=ax,
-                                            field_gradient_t=(field_gradient(field_, p_t)
-                                                              if grad else None),
+                                            field_gradient_t=G,
                                             p0_t=p_t if grad else None)
 
     def params(scale: float, p_t: FloatArray) -> MagnetometerParams:
-        return MagnetometerParams(key, m_b, field_at(p_t), sigma * scale, M, hi, fe, robust,
-                                  field_gradient(field_, p_t) if grad else None,
+        b_t, G = field_at(p_t)
+        return MagnetometerParams(key, m_b, b_t, sigma * scale, M, hi, fe, robust, G,
                                   np.asarray(p_t, dtype=float) if grad else None)
 
     s = ctx.scale("mag")
