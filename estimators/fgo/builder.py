@@ -566,7 +566,7 @@ class GraphBuilder:
         w = omega - b_g
         R_new = self._R_acc.compose(gtsam.Rot3.Expmap(w * dt))
         th_new = np.asarray(gtsam.Rot3.Logmap(R_new))
-        if float(np.linalg.norm(th_new)) < 3.0:
+        if math.sqrt(th_new.dot(th_new)) < 3.0:  # |theta'| (np.linalg.norm's sum, cheaper)
             w_eff = gtsam.Rot3.ExpmapDerivative(self._theta) @ (th_new - self._theta) / dt
             self._theta = th_new
         else:  # near pi the log is ambiguous: plain Euler step (never on a sonde at 1 Hz)
