@@ -14,6 +14,7 @@ position of an INS-only flight does after minutes.
 
 from __future__ import annotations
 
+import bisect
 import time
 
 import gtsam
@@ -215,7 +216,11 @@ class BatchEngine:
         same increments, :class:`FixedLagEngine` with ``publish=False``), each keyframe at its
         final fixed-lag estimate and the flight constants at their last one; a key the
         smoother lost (after a fallback) keeps the builder's prediction. Gravity and the
-        measurement factors are then re-evaluated there (:meth:`_refresh`).
+        measurement factors are not re-evaluated here: they stay at the builder's
+        predictions, which the returned positions stand for, until the solve has moved
+        the positions (:meth:`finish`: the first iterations move them by up to ~1 km, the
+        smoother's own corrections are smaller; one re-evaluation there serves both,
+        docs/decisions/0007-batch-solver-speed.md).
 
         A causal smoother started at the pre-launch alignment keeps the launch (the
         sonde's acceleration to the wind in the first minute) where a solve of the
@@ -231,7 +236,12 @@ class BatchEngine:
         self.stats["batch_init_smoother_fallbacks"] = self.live.fallbacks
         self._live_fallbacks, self._live_error = self.live.fallbacks, self.live.last_error
         self.live = None  # its iSAM2 holds the factors
-        return est, self._refresh(est)
+        # gravity and the measurement factors stay as the builder made them, at its
+        # predictions (the live estimate of the keyframe before, one interval on): the
+        # first solve iterations move the positions far more than the smoother's own
+        # corrections, and the refresh after them re-evaluates everything there
+        return est, {kf.index: np.asarray(self.values.atPose3(kf.x).translation())
+                     for kf in self.kfs}
 
     def _refresh(self, est: gtsam.Values) -> dict[int, FloatArray]:
         """Gravity and the measurement factors (model field, pressure-height row)
@@ -252,7 +262,10 @@ class BatchEngine:
     def layer_cov(self, t0_ns: int, t1_ns: int) -> FloatArray | None:
         if self.marginals is None or self.result is None:
             return None
-        kfs = [kf for kf in self.kfs if t0_ns <= kf.t_ns <= t1_ns]
+        # the keyframes are in time order: the layer's run by bisection
+        lo = bisect.bisect_left(self.kfs, t0_ns, key=lambda kf: kf.t_ns)
+        hi = bisect.bisect_right(self.kfs, t1_ns, key=lambda kf: kf.t_ns)
+        kfs = self.kfs[lo:hi]
         if not kfs:
             return None
         sel = select_keyframes(kfs, self.cfg.graph.covariance_keys_per_layer)

@@ -238,6 +238,8 @@ class LevenbergMarquardt:
         self._keys: list[int] = []
         self._dims: dict[int, int] = {}
         self._v_keys: list[int] = []
+        self._v_index: NDArray[np.intp] | None = None  # their entries in a step's vector
+        self._v_dim = 0
         self._last: tuple[gtsam.Values, float] | None = None  # last solution, its error
 
     def _damped(self, lin: gtsam.GaussianFactorGraph, lam: float
@@ -269,6 +271,25 @@ class LevenbergMarquardt:
         if self.linear_solver == "cholesky":
             self.qr_fallbacks += 1  # a step below a failed lambda: QR directly
         return system.eliminateMultifrontal(self.ordering, gtsam.EliminateQR).optimize()
+
+    def _max_velocity_step(self, delta: gtsam.VectorValues) -> float:
+        """Largest velocity component of a step (m/s): read from the step's stacked
+        vector (keys in ascending order) at the velocity keys' offsets, one array
+        operation instead of a lookup per key."""
+        if not self._v_keys:
+            return 0.0
+        if self._v_index is None:
+            offsets, o = {}, 0
+            for k in sorted(self._keys):
+                offsets[k] = o
+                o += self._dims[k]
+            self._v_index = np.concatenate([np.arange(offsets[k], offsets[k] + self._dims[k])
+                                            for k in self._v_keys])
+            self._v_dim = o
+        vec = delta.vector()
+        if vec.size != self._v_dim:  # a step without some key: per key
+            return max(float(np.abs(delta.at(k)).max()) for k in self._v_keys)
+        return float(np.abs(vec[self._v_index]).max())
 
     def run(self, values: gtsam.Values, max_iterations: int = 30
             ) -> tuple[gtsam.Values, dict[str, float]]:
@@ -323,8 +344,7 @@ class LevenbergMarquardt:
                     continue
                 new = values.retract(delta)
                 new_err = float(self.graph.error(new))
-                dv = (max((float(np.abs(delta.at(k)).max()) for k in self._v_keys),
-                          default=0.0) if want_dv else math.inf)
+                dv = self._max_velocity_step(delta) if want_dv else math.inf
                 if self.log is not None:
                     self.log.append((it, lam, new_err, dv))
                 if math.isfinite(new_err) and new_err < err:
