@@ -219,6 +219,8 @@ class GraphBuilder:
         self.acc_tc_idx = np.flatnonzero(self.noise.acc_tempco_sigma > 0.0)
         self.gyro_tc_idx = np.flatnonzero(self.noise.gyro_tempco_sigma > 0.0)
         self._tempco_on: bool | None = None
+        # gm_phi's decaying bias components per tempco_on (constants of the noise model)
+        self._gm_decaying: dict[bool, list[tuple[slice, float]]] = {}
         self._sum_temp_k = 0.0
         self._n_temp = 0
         self._mean_temp_prev = 0.0
@@ -372,17 +374,24 @@ class GraphBuilder:
         ``dt_s``, or 1 (a random walk) where the triad's bias drive is not the
         Gauss-Markov term alone: a rate random walk, or the temperature share when the
         temperature coefficients are not variables."""
-        n = self.noise
         out = np.ones(6)
         if not self.gm_on:
             return out
-        for sl, tau, other, tc in ((slice(0, 3), n.acc_gm_tau_s, n.acc_bias_rw_other_psd,
-                                    n.acc_bias_rw_tempco_psd),
-                                   (slice(3, 6), n.gyro_gm_tau_s, n.gyro_bias_rw_other_psd,
-                                    n.gyro_bias_rw_tempco_psd)):
-            pure = not np.any(other > 0.0) and (self.tempco_on or not np.any(tc > 0.0))
-            if tau > 0.0 and pure:
-                out[sl] = math.exp(-dt_s / tau)
+        tempco = self.tempco_on
+        decaying = self._gm_decaying.get(tempco)
+        if decaying is None:  # constants of the noise model (and of tempco_on): once
+            n = self.noise
+            decaying = []
+            for sl, tau, other, tc in ((slice(0, 3), n.acc_gm_tau_s, n.acc_bias_rw_other_psd,
+                                        n.acc_bias_rw_tempco_psd),
+                                       (slice(3, 6), n.gyro_gm_tau_s,
+                                        n.gyro_bias_rw_other_psd, n.gyro_bias_rw_tempco_psd)):
+                pure = not np.any(other > 0.0) and (tempco or not np.any(tc > 0.0))
+                if tau > 0.0 and pure:
+                    decaying.append((sl, float(tau)))
+            self._gm_decaying[tempco] = decaying
+        for sl, tau in decaying:
+            out[sl] = math.exp(-dt_s / tau)
         return out
 
     def imu_tempco_sigma(self) -> FloatArray:
@@ -478,9 +487,9 @@ class GraphBuilder:
         inc.keyframe = kf
         pose = gtsam.Pose3(gtsam.Rot3(C_tb), np.zeros(3))
         bias_init = gtsam.imuBias.ConstantBias(np.zeros(3), gyro_bias0)
-        inc.values.insert(kf.x, pose)
-        inc.values.insert(kf.v, np.zeros(3))
-        inc.values.insert(kf.b, bias_init)
+        inc.values.insert(kf.x, pose3=pose)
+        inc.values.insert(kf.v, vector=np.zeros(3))
+        inc.values.insert(kf.b, constant_bias=bias_init)
         # priors: attitude (tilt, heading in t resolved in body), position, velocity, bias
         pre = cfg.prelaunch
         cov_rot_t = np.diag([pre.initial_tilt_sigma_rad**2, pre.initial_tilt_sigma_rad**2,
@@ -669,9 +678,11 @@ class GraphBuilder:
         vel = np.asarray(nav.velocity())
         h_meas = self.h_meas(z, np.asarray(pose.translation()))
         kf.h_meas_m = h_meas
-        inc.values.insert(kf.x, pose)
-        inc.values.insert(kf.v, vel)
-        inc.values.insert(kf.b, self._bias)
+        # by keyword: pybind then skips the overloads of other argument names at once
+        # (a ConstantBias by position: ~120 us, it tries 43 overloads before its own)
+        inc.values.insert(kf.x, pose3=pose)
+        inc.values.insert(kf.v, vector=vel)
+        inc.values.insert(kf.b, constant_bias=self._bias)
         self._nav = gtsam.NavState(pose, vel)
         self._measurements(inc, frame, kf, np.asarray(pose.translation()), h_meas)
         if kf.prelaunch:

@@ -762,14 +762,16 @@ def make_bias_evolution_factor(
                                              tempco_key, w * A_t, w[:, 0], ph)
     assert axis_key is not None
     lin = gtsam.Values()
-    lin.insert(bias_key, gtsam.imuBias.ConstantBias())
-    lin.insert(axis_key, np.zeros(na + ng + no))
+    # inserts by keyword (pybind matches the overload by its argument name: a
+    # ConstantBias by position costs ~3x as much)
+    lin.insert(bias_key, constant_bias=gtsam.imuBias.ConstantBias())
+    lin.insert(axis_key, vector=np.zeros(na + ng + no))
     unit = gtsam.noiseModel.Unit.Create(6)
     if bias_key_prev is None:
         jf = gtsam.JacobianFactor(bias_key, w * np.eye(6), axis_key, w * A_k, np.zeros(6),
                                   unit)
     else:
-        lin.insert(bias_key_prev, gtsam.imuBias.ConstantBias())
+        lin.insert(bias_key_prev, constant_bias=gtsam.imuBias.ConstantBias())
         jf = gtsam.JacobianFactor(bias_key, w * np.eye(6), bias_key_prev, W_prev,
                                   axis_key, w * A_k, np.zeros(6), unit)
     return gtsam.LinearContainerFactor(jf, lin)
