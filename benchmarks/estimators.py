@@ -4,8 +4,10 @@
     inswind simulate table2_30mps_090 --seed 1 --out out/t2.mcap
     /usr/bin/time -v python benchmarks/estimators.py out/t2.mcap --estimator fgo --mode batch
 
-Prints the estimator's own wall time (all pushes + finish) and, for the fixed-lag smoother,
-the per-keyframe update cost (median, p99) and the resident memory at 10-minute marks.
+Prints the estimator's own wall time (all pushes + finish), its process CPU time (the
+figure to compare on a shared machine, where wall time follows the other load) and, for
+the fixed-lag smoother, the per-keyframe update cost (median, p99) and the resident
+memory at 10-minute marks.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ def main() -> None:
     else:
         est = make_estimators([a.estimator], flight.frames[0], opts)[0]
     push_ms, rss = [], []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for i, frame in enumerate(flight.frames):
         t = time.perf_counter()
         est.push(frame)
@@ -60,10 +62,10 @@ def main() -> None:
             rss.append(round(_rss_mib(), 1))
     t = time.perf_counter()
     prof = est.finish()
-    t_end = time.perf_counter()
+    t_end, c_end = time.perf_counter(), time.process_time()
     pm = np.array(push_ms)
     print(f"{a.estimator} ({a.mode}) on {len(flight.frames)} frames: total {t_end - t0:.2f} s, "
-          f"finish {t_end - t:.2f} s, push median {np.median(pm):.2f} ms, "
+          f"finish {t_end - t:.2f} s, cpu {c_end - c0:.2f} s, push median {np.median(pm):.2f} ms, "
           f"p99 {np.percentile(pm, 99):.2f} ms, max {pm.max():.1f} ms; "
           f"{len(prof.layers)} layers; RSS every 600 frames (MiB): {rss}")
 

@@ -217,10 +217,14 @@ class BatchEngine:
         final fixed-lag estimate and the flight constants at their last one; a key the
         smoother lost (after a fallback) keeps the builder's prediction. Gravity and the
         measurement factors are not re-evaluated here: they stay at the builder's
-        predictions, which the returned positions stand for, until the solve has moved
-        the positions (:meth:`finish`: the first iterations move them by up to ~1 km, the
-        smoother's own corrections are smaller; one re-evaluation there serves both,
-        docs/decisions/0007-batch-solver-speed.md).
+        predictions, which the returned positions stand for, for the first iterations
+        of :meth:`finish`, whose refresh then re-evaluates them near the solution. The
+        smoother's estimates lie up to ~1.3 km from the predictions and the first
+        iterations move them by ~1 km again (tactical factory hour); over such
+        distances the factors serve those iterations (the magnetometer factor carries
+        the field's position Jacobian, the pressure row's tangent plane is 0.12 m off at
+        1.25 km), so a re-evaluation here would be redone at once
+        (docs/decisions/0007-batch-solver-speed.md).
 
         A causal smoother started at the pre-launch alignment keeps the launch (the
         sonde's acceleration to the wind in the first minute) where a solve of the
@@ -237,9 +241,8 @@ class BatchEngine:
         self._live_fallbacks, self._live_error = self.live.fallbacks, self.live.last_error
         self.live = None  # its iSAM2 holds the factors
         # gravity and the measurement factors stay as the builder made them, at its
-        # predictions (the live estimate of the keyframe before, one interval on): the
-        # first solve iterations move the positions far more than the smoother's own
-        # corrections, and the refresh after them re-evaluates everything there
+        # predictions (the live estimate of the keyframe before, one interval on), until
+        # the refresh after the solve's first iterations
         return est, {kf.index: np.asarray(self.values.atPose3(kf.x).translation())
                      for kf in self.kfs}
 
