@@ -662,7 +662,8 @@ def make_gauss_markov_velocity_factor(
 def axis_error_jacobian(x_b: FloatArray, idx: NDArray[np.integer[Any]]) -> FloatArray:
     """``d(K x)/dk`` (3, len(idx)) for the row-major entries ``idx`` of a 3 x 3 matrix
     ``K``: ``(K x)_i = sum_j K_ij x_j``, so entry ``3 i + j`` has ``x_j`` in row ``i``."""
-    full = np.kron(np.eye(3), np.asarray(x_b, dtype=float)[None, :])
+    # np.kron(I_3, x^T) as one outer product (the same products, without kron's overhead)
+    full = np.multiply.outer(np.eye(3), np.asarray(x_b, dtype=float)).reshape(3, 9)
     return full[:, np.asarray(idx, dtype=int)]
 
 
@@ -761,14 +762,16 @@ def make_bias_evolution_factor(
                                              tempco_key, w * A_t, w[:, 0], ph)
     assert axis_key is not None
     lin = gtsam.Values()
-    lin.insert(bias_key, gtsam.imuBias.ConstantBias())
-    lin.insert(axis_key, np.zeros(na + ng + no))
+    # inserts by keyword (pybind matches the overload by its argument name: a
+    # ConstantBias by position costs ~3x as much)
+    lin.insert(bias_key, constant_bias=gtsam.imuBias.ConstantBias())
+    lin.insert(axis_key, vector=np.zeros(na + ng + no))
     unit = gtsam.noiseModel.Unit.Create(6)
     if bias_key_prev is None:
         jf = gtsam.JacobianFactor(bias_key, w * np.eye(6), axis_key, w * A_k, np.zeros(6),
                                   unit)
     else:
-        lin.insert(bias_key_prev, gtsam.imuBias.ConstantBias())
+        lin.insert(bias_key_prev, constant_bias=gtsam.imuBias.ConstantBias())
         jf = gtsam.JacobianFactor(bias_key, w * np.eye(6), bias_key_prev, W_prev,
                                   axis_key, w * A_k, np.zeros(6), unit)
     return gtsam.LinearContainerFactor(jf, lin)
