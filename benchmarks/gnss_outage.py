@@ -68,7 +68,12 @@ import numpy as np
 
 from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
 from inswind.scenarios.bound_run import run_scenario_bound
-from inswind.scenarios.evaluation.bounds import aiding_of
+from inswind.scenarios.evaluation.bounds import (
+    aiding_of,
+    air_floor_rms,
+    air_floor_uv,
+    bound_with_air_floor,
+)
 from inswind.scenarios.evaluation.metrics import CHI2_2DOF_95, mahalanobis2
 from inswind.scenarios.simulate import simulate_scenario
 
@@ -110,6 +115,7 @@ def run_flight(outage_s: float, preset: str, calibration: str, seed: int,
                            keep_trajectory=True)
     tn = np.array([s.t_ns for s in fl.truth])
     w = np.array([s.wind_n_mps for s in fl.truth])
+    vs = np.array([s.v_n_mps[:2] for s in fl.truth])
     launch_ns = next(s.t_ns for s in fl.truth if s.launched)
     ft = np.array([f.t_ns for f in fl.frames])
     ok = np.array([f.gnss is not None and f.gnss.usable for f in fl.frames])
@@ -136,9 +142,18 @@ def run_flight(outage_s: float, preset: str, calibration: str, seed: int,
         for f in fl.frames:
             est.push(f)
         prof = est.finish()
-        keys = ("t_mid_s", "err_u", "err_v", "sigma_u", "sigma_v", "quality", "bound")
+        keys = ("t_mid_s", "err_u", "err_v", "sigma_u", "sigma_v", "quality", "bound",
+                "floor_u", "floor_v", "floor")
         outage_layers: dict[str, list[Any]] = {k: [] for k in keys}
         fix_layers: dict[str, list[Any]] = {k: [] for k in keys}
+        hl = [lw for lw in prof.layers if lw.kind == "height"
+              and 0.5 * (lw.t_start_ns + lw.t_end_ns) >= launch_ns]
+        d_uv = air_floor_uv(np.array([lw.t_start_ns for lw in hl], dtype=np.int64),
+                            np.array([lw.t_end_ns for lw in hl], dtype=np.int64),
+                            tn, vs, w)
+        # the flight's air floor: RMS per component over all its height layers after release
+        floor_flight = air_floor_rms(d_uv)
+        row = {id(lw): j for j, lw in enumerate(hl)}
         for lw in prof.layers:
             if lw.kind != "height":
                 continue
@@ -157,6 +172,10 @@ def run_flight(outage_s: float, preset: str, calibration: str, seed: int,
             layers["quality"].append(lw.quality)
             layers["bound"].append(float(np.interp(t_mid, bres.t_after_launch_s,
                                                    comp[BOUND_KIND[mode]])))
+            j = row[id(lw)]
+            layers["floor_u"].append(float(d_uv[j, 0]))
+            layers["floor_v"].append(float(d_uv[j, 1]))
+            layers["floor"].append(floor_flight)
         rec["modes"][mode] = dict(layers=outage_layers, fix_layers=fix_layers,
                                   run_s=time.monotonic() - t2,
                                   integrity=str(prof.diagnostics.get("gnss_integrity")))
@@ -184,7 +203,11 @@ def summarize(flights: Iterable[dict[str, Sequence[Any]]]) -> dict[str, float]:
     with vector error < 1 m/s, with NEES < 5.991 (no sigma: not covered); ``nees``: mean
     NEES of the layers with sigmas; ``rms_err``: RMS component error
     ``sqrt(mean((e_u^2 + e_v^2) / 2))``; ``rms_bound``: ``sqrt(mean(bound^2))``;
-    ``ratio``: ``rms_err / rms_bound``.
+    ``ratio``: ``rms_err / rms_bound``; where the layers carry ``floor_u``, ``floor_v``
+    (layer-mean true sonde velocity minus layer-mean true air wind, m/s):
+    ``floor``: its RMS per component ``sqrt(mean((f_u^2 + f_v^2) / 2))``,
+    ``bound_floor``: ``sqrt(rms_bound^2 + floor^2)``, ``ratio_floor``:
+    ``rms_err / bound_floor`` (NaN without them).
     """
     fl = [f for f in flights if len(f["err_u"])]
     if not fl:
@@ -199,6 +222,13 @@ def summarize(flights: Iterable[dict[str, Sequence[Any]]]) -> dict[str, float]:
     has = np.isfinite(nees)
     rms_err = float(np.sqrt(np.mean(0.5 * (cat["err_u"] ** 2 + cat["err_v"] ** 2))))
     rms_bound = float(np.sqrt(np.mean(cat["bound"] ** 2)))
+    if all(len(f.get("floor_u", ())) == len(f["err_u"]) for f in fl):
+        fu = np.concatenate([np.asarray(f["floor_u"], dtype=float) for f in fl])
+        fv = np.concatenate([np.asarray(f["floor_v"], dtype=float) for f in fl])
+        floor = air_floor_rms(np.column_stack([fu, fv]))
+    else:
+        floor = math.nan
+    bound_floor = float(bound_with_air_floor(rms_bound, floor))
     return dict(
         flights=float(len(fl)), layers=float(e.size),
         mean=float(per_flight.mean()),
@@ -211,6 +241,8 @@ def summarize(flights: Iterable[dict[str, Sequence[Any]]]) -> dict[str, float]:
         nees=float(np.mean(nees[has])) if has.any() else math.nan,
         rms_err=rms_err, rms_bound=rms_bound,
         ratio=rms_err / rms_bound if rms_bound > 0 else math.nan,
+        floor=floor, bound_floor=bound_floor,
+        ratio_floor=rms_err / bound_floor if bound_floor > 0 else math.nan,
     )
 
 
@@ -282,12 +314,17 @@ def table(records: Iterable[dict[str, Any]], markdown: bool = False) -> str:
     head = ["outage (min)", "IMU", "calibration", "mode", "seeds", "layers",
             "mean error (m/s)", "max error (m/s)", "mean sigma (m/s)", "usable",
             "error < 1 m/s", "in 95 % ellipse", "mean NEES", "RMS comp. error (m/s)",
-            "RMS comp. bound (m/s)", "error / bound", "with fix: RMS comp. error / bound (m/s)"]
+            "RMS comp. bound (m/s)", "error / bound", "air floor (m/s)",
+            "bound with air floor (m/s)", "error / bound with air floor",
+            "with fix: RMS comp. error / bound (m/s)",
+            "with fix: air floor / bound with air floor (m/s)"]
     rows = []
     for k in order:
         s = summarize(groups[k])
         f = summarize(fix[k])
         ref = f"{f['rms_err']:.2f} / {f['rms_bound']:.3g}" if f["layers"] else ""
+        ref_f = (f"{f['floor']:.3g} / {f['bound_floor']:.3g}"
+                 if f["layers"] and math.isfinite(f["floor"]) else "")
         sd = "" if math.isnan(s["sd"]) else f" ± {s['sd']:.2f}"
         rows.append([_case_label(k[0], k[4], k[5]), k[1], k[2], _MODE_WORD.get(k[3], k[3]),
                      ",".join(str(x) for x in sorted(seeds[k])), f"{s['layers']:.0f}",
@@ -295,13 +332,18 @@ def table(records: Iterable[dict[str, Any]], markdown: bool = False) -> str:
                      f"{100 * s['usable']:.0f} %", f"{100 * s['below1']:.0f} %",
                      f"{100 * s['coverage']:.0f} %", f"{s['nees']:.3g}",
                      f"{s['rms_err']:.2f}", f"{s['rms_bound']:.3g}", f"{s['ratio']:.3g}",
-                     ref])
+                     _g(s["floor"]), _g(s["bound_floor"]), _g(s["ratio_floor"]), ref, ref_f])
     if markdown:
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
     else:
         lines = ["  ".join(head)] + ["  ".join(r) for r in rows]
     return "\n".join(lines)
+
+
+def _g(x: float) -> str:
+    """3 significant figures; empty where not known (records without the air floor)."""
+    return f"{x:.3g}" if math.isfinite(x) else ""
 
 
 def _csv(text: str, conv: type = str) -> list[Any]:

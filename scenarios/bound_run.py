@@ -47,7 +47,8 @@ from inswind.scenarios.catalog import ScenarioSpec, get_scenario
 from inswind.scenarios.simulate import internal_temperature_k, make_wind_field
 
 __all__ = ["AIDING_NAMES", "BoundRunError", "DEFAULT_SCENARIO", "bound_samples",
-           "parse_aiding", "run_scenario_bound", "samples_from_trajectory", "wind_bound_sigma",
+           "parse_aiding", "run_scenario_bound", "samples_from_trajectory", "scenario_trajectory",
+           "wind_bound_sigma",
            "register_commands"]
 
 #: trajectory sample rate: the magnetometer's 10 Hz, and 10 samples per 1-s filter step
@@ -83,6 +84,20 @@ def bound_samples(spec: ScenarioSpec, seed: int, *, profile_path: str | Path | N
                   rate_hz: float = SAMPLE_RATE_HZ) -> BoundSamples:
     """The true trajectory of ``spec`` and ``seed`` (the simulator's wind and flight
     streams) at ``rate_hz``, as the covariance analysis takes it."""
+    traj, spec = scenario_trajectory(spec, seed, profile_path=profile_path, rate_hz=rate_hz)
+    return samples_from_trajectory(traj, spec, rate_hz=rate_hz)
+
+
+def scenario_trajectory(spec: ScenarioSpec, seed: int, *,
+                        profile_path: str | Path | None = None,
+                        rate_hz: float | None = None) -> tuple[Trajectory, ScenarioSpec]:
+    """The true trajectory (wind field, balloon and pendulum motion) of ``spec`` and
+    ``seed`` from the simulator's wind and flight streams, without the sensors, and the
+    spec it flew (a sounding-driven flight launches from the sounding's site).
+
+    ``rate_hz``: the trajectory's rate; None: the flight model's own (100 Hz, the rate of
+    :func:`inswind.scenarios.simulate.simulate_scenario`, whose truth it then equals).
+    """
     rng_wind, rng_flight = _trajectory_rngs(spec, seed)
     if spec.needs_profile and profile_path is not None:
         # a sounding-driven flight launches from the sounding's own site, as simulated
@@ -96,8 +111,9 @@ def bound_samples(spec: ScenarioSpec, seed: int, *, profile_path: str | Path | N
     fcfg = FlightConfig(lat0_deg=lat0_deg, lon0_deg=lon0_deg, h0_m=h0_m,
                         prelaunch_s=spec.prelaunch_s, duration_s=spec.duration_s,
                         ascent_rate_mps=spec.ascent_rate_mps, line_length_m=spec.line_length_m,
-                        spin_period_s=spec.spin_period_s, rate_hz=rate_hz)
-    return samples_from_trajectory(simulate_flight(fcfg, wind, rng_flight), spec, rate_hz=rate_hz)
+                        spin_period_s=spec.spin_period_s,
+                        **({} if rate_hz is None else {"rate_hz": rate_hz}))
+    return simulate_flight(fcfg, wind, rng_flight), spec
 
 
 def samples_from_trajectory(traj: Trajectory, spec: ScenarioSpec, *,

@@ -29,6 +29,20 @@ temperature coefficients are not states of the bound while the simulator still a
 them (an optimistic bound for a sonde without a thermostat; ``docs/bound.md``). The bound's
 component sigma is the RMS of its east and north sigmas, ``sqrt((s_E^2 + s_N^2) / 2)``,
 to compare with the RMS of the u and v errors.
+
+The air floor (:func:`air_floor_uv`, :func:`bound_with_air_floor`). The bound is the error
+of the sonde's velocity; a layer is scored against the layer-mean **air** wind
+(:mod:`.metrics`). The layer mean of the *true* sonde velocity already differs from that:
+the balloon lags the air by its drag response and drifts with the air a line length
+above the sonde, and the pendulum swing does not average out within a layer
+(:class:`inswind.estimators.layers.SondeAirModel`). No estimator that publishes the
+sonde's layer-mean velocity can beat that difference, so the report states it as a
+separate term: per layer ``d = mean_layer(v_sonde_true) - mean_layer(wind_true)`` (both
+means over the layer's time span as :func:`.metrics.layer_truth_means` takes them, the
+10 Hz truth), its RMS per component over a flight's layers ``f``, and the bound with
+the floor ``sqrt(bound^2 + f^2)``. The floor is computed per flight from its own truth
+(the bound is a property of the flight, not of an estimator); the plain INS bound stays
+beside it.
 """
 
 from __future__ import annotations
@@ -44,11 +58,54 @@ import numpy as np
 if TYPE_CHECKING:
     from inswind.scenarios.evaluation.runs import FlightResult, RunSpec
 
-__all__ = ["BOUND_GRID_S", "BoundSource", "FlightBoundSource", "aiding_of", "bound_setting",
-           "flight_bounds"]
+__all__ = ["BOUND_GRID_S", "BoundSource", "FlightBoundSource", "air_floor_rms", "air_floor_uv",
+           "aiding_of", "bound_setting", "bound_with_air_floor", "flight_bounds"]
 
 BOUND_GRID_S = 30.0
 """Spacing (s after release) of the bound curve stored with each flight."""
+
+
+def air_floor_uv(t_start_ns: np.ndarray, t_end_ns: np.ndarray, t_ns: np.ndarray,
+                 sonde_uv: np.ndarray, wind_uv: np.ndarray) -> np.ndarray:
+    """Per layer, the layer-mean true sonde velocity minus the layer-mean true air wind.
+
+    Parameters
+    ----------
+    t_start_ns, t_end_ns : (M,) int
+        Layer time spans (ns, closed).
+    t_ns : (N,) int
+        Truth sample times, ascending.
+    sonde_uv, wind_uv : (N, 2) float
+        True horizontal sonde velocity over ground and true air wind at the sonde,
+        east/north (m/s).
+
+    Returns
+    -------
+    (M, 2) float
+        ``mean(sonde_uv) - mean(wind_uv)`` over each span (m/s), the means of
+        :func:`inswind.scenarios.evaluation.metrics.layer_truth_means`.
+    """
+    from inswind.scenarios.evaluation.metrics import layer_truth_means
+
+    sonde, _ = layer_truth_means(t_start_ns, t_end_ns, t_ns, sonde_uv)
+    air, _ = layer_truth_means(t_start_ns, t_end_ns, t_ns, wind_uv)
+    return sonde.reshape(-1, 2) - air.reshape(-1, 2)
+
+
+def air_floor_rms(d_uv: np.ndarray) -> float:
+    """RMS per component of layer differences ``d_uv`` (M, 2):
+    ``sqrt(mean((d_u^2 + d_v^2) / 2))`` over the finite ones (NaN if none)."""
+    d = np.asarray(d_uv, dtype=float).reshape(-1, 2)
+    d2 = 0.5 * (d[:, 0] ** 2 + d[:, 1] ** 2)
+    d2 = d2[np.isfinite(d2)]
+    return float(np.sqrt(d2.mean())) if d2.size else math.nan
+
+
+def bound_with_air_floor(bound_mps: np.ndarray | float, floor_mps: np.ndarray | float
+                         ) -> np.ndarray:
+    """The INS bound and the air floor as independent terms: ``sqrt(bound^2 + floor^2)``
+    (component 1-sigma, m/s)."""
+    return np.hypot(np.asarray(bound_mps, dtype=float), np.asarray(floor_mps, dtype=float))
 
 
 def aiding_of(estimator: str, wind_prior: bool = False,

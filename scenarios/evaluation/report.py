@@ -21,7 +21,12 @@ import numpy as np
 from inswind import __version__
 from inswind.scenarios.catalog import get_scenario
 from inswind.scenarios.evaluation import metrics, runs
-from inswind.scenarios.evaluation.bounds import BoundSource, FlightBoundSource
+from inswind.scenarios.evaluation.bounds import (
+    BoundSource,
+    FlightBoundSource,
+    air_floor_rms,
+    bound_with_air_floor,
+)
 from inswind.scenarios.evaluation.metrics import (
     CHI2_2DOF_95,
     COMPARE_TIMES_S,
@@ -277,6 +282,21 @@ def _pooled_bound(pairs: Sequence[tuple[LayerTable, np.ndarray]], mask_of: Calla
     return float(np.sqrt(np.mean(allb**2))) if allb.size else math.nan
 
 
+def _pooled_floor(tables: Sequence[LayerTable], mask_of: Callable[[LayerTable], np.ndarray]
+                  ) -> float:
+    """The air floor over the selected layers of every flight: RMS per component of the
+    layer-mean true sonde velocity minus the layer-mean true air wind, each flight's layers
+    from its own truth (:func:`~.bounds.air_floor_uv`; the tables' truth is the air's)."""
+    d = [np.column_stack([t.sonde_u - t.true_u, t.sonde_v - t.true_v])[mask_of(t)]
+         for t in tables if len(t)]
+    return air_floor_rms(np.vstack(d)) if d else math.nan
+
+
+def _with_floor(bound: float, floor: float) -> float:
+    """``sqrt(bound^2 + floor^2)`` (NaN where either is missing)."""
+    return float(bound_with_air_floor(bound, floor))
+
+
 def _window(t_s: float) -> Callable[[LayerTable], np.ndarray]:
     """The layers :func:`~.metrics.rms_component_error` pools at ``t_s``."""
     def mask(table: LayerTable) -> np.ndarray:
@@ -318,10 +338,18 @@ def _section_bound(cfg: EvalConfig, results: Sequence[FlightResult],
            "a term (not a success); the factor graph's targets are "
            f"<= {TARGET_BATCH:g} (batch, smoother bound) and <= {TARGET_LIVE:g} (live, filter "
            f"bound) where the bound is below {BOUND_TARGET_LIMIT_MPS:g} m/s; the raw INS is "
-           "a reference.", ""]
+           "a reference. The bound is the error of the sonde's velocity; the layers are "
+           "scored against the air's. \"air floor\" = RMS per component over the same "
+           "layers of the layer-mean *true* sonde velocity minus the layer-mean true air "
+           "wind (balloon lag and line offset, the swing left in a layer mean), from each "
+           "flight's own truth: no estimator of the sonde's velocity beats it. "
+           f"\"{name} with air floor\" = sqrt({name}^2 + floor^2) and the ratio against it "
+           f"are stated beside the plain {name}; the verdict is on the plain ratio.", ""]
     headers = ["sensors", "calibration", "estimator", "bound used", "t after launch (s)",
                "measured RMS (m/s)", "reported sigma (m/s)", f"{name} 1-sigma (m/s)",
-               f"measured / {name}", "verdict", "layers", "flights"]
+               f"measured / {name}", "verdict", "air floor (m/s)",
+               f"{name} with air floor (m/s)", f"measured / {name} with air floor", "layers",
+               "flights"]
     rows = []
     summary["bound"] = []
     std = [r for r in results if not r.run.case]
@@ -349,7 +377,8 @@ def _section_bound(cfg: EvalConfig, results: Sequence[FlightResult],
                                      "measured": [], "sd_flight_measured": [],
                                      "reported_sigma": [], "bound": [], "ratio": [],
                                      "sd_flight_ratio": [], "verdict": [], "n": [],
-                                     "flights": len(tabs)}
+                                     "air_floor": [], "bound_with_air_floor": [],
+                                     "ratio_with_air_floor": [], "flights": len(tabs)}
             kind = "smoother" if "smoother" in used_txt else "filter"
             for j, (t, (rms, sig, n)) in enumerate(zip(COMPARE_TIMES_S, meas, strict=True)):
                 sd = seed_sd([pf[j][0] for pf in per_flight])
@@ -362,13 +391,17 @@ def _section_bound(cfg: EvalConfig, results: Sequence[FlightResult],
                     if math.isfinite(b1) and b1 > 0 and math.isfinite(pf[j][0]):
                         pfr.append(pf[j][0] / b1)
                 verdict = _verdict(ratio, ref, est, kind)
+                floor = _pooled_floor(tabs, in_window)
+                ref_f = _with_floor(ref, floor)
+                ratio_f = rms / ref_f if math.isfinite(ref_f) and ref_f > 0 else math.nan
                 rows.append([preset, calib, est, used_txt, f"{t:.0f}", _pm(rms, sd), _f(sig),
-                             _f(ref), _pm(ratio, seed_sd(pfr)), verdict, str(n),
-                             str(len(tabs))])
+                             _f(ref), _pm(ratio, seed_sd(pfr)), verdict, _f(floor),
+                             _f(ref_f), _f(ratio_f), str(n), str(len(tabs))])
                 for k, v in (("measured", rms), ("sd_flight_measured", sd),
                              ("reported_sigma", sig), ("bound", ref), ("ratio", ratio),
                              ("sd_flight_ratio", seed_sd(pfr)), ("verdict", verdict),
-                             ("n", n)):
+                             ("n", n), ("air_floor", floor), ("bound_with_air_floor", ref_f),
+                             ("ratio_with_air_floor", ratio_f)):
                     entry[k].append(v)
             summary["bound"].append(entry)
     if not rows:
@@ -439,11 +472,16 @@ def _section_aided(cfg: EvalConfig, idx: ResultIndex, summary: dict[str, Any],
            "swing left in a layer mean, which set the floor of every aided layer wind here "
            "(the GNSS-only baseline has the same floor), so an aided ratio far above 1 "
            "measures that floor, not the INS (verdict \"floor not in the bound\"); the "
-           "INS-only rows have the verdicts of the bound table.", ""]
+           "INS-only rows have the verdicts of the bound table. \"air floor\" states that "
+           "floor: RMS per component over the same layers of the layer-mean *true* sonde "
+           "velocity minus the layer-mean true air wind, from each flight's own truth; "
+           "\"bound with air floor\" = sqrt(bound^2 + floor^2) and the ratio against it "
+           "stand beside the plain bound.", ""]
     headers = ["case", "estimator", "layers", "flights", "RMS vector err (m/s)",
                "avg speed err (m/s)", "max vector err (m/s)", "RMS component err (m/s)",
                "coverage 95 % (%)", "mean NEES", "usable (%)", "bound 1-sigma (m/s)",
-               "err / bound", "verdict"]
+               "err / bound", "verdict", "air floor (m/s)", "bound with air floor (m/s)",
+               "err / bound with air floor"]
     rows = []
     summary["aided"] = []
     kind = "smoother" if cfg.fgo_mode == "batch" else "filter"
@@ -458,6 +496,9 @@ def _section_aided(cfg: EvalConfig, idx: ResultIndex, summary: dict[str, Any],
         pairs = [(t, bound.sigma_at(r, est, t.t_mid_s)) for r, t in sel]
         bnd = _pooled_bound(pairs, lambda x: np.ones(len(x), dtype=bool))
         ratio = rms_c / bnd if math.isfinite(bnd) and bnd > 0 else math.nan
+        floor = _pooled_floor(tabs, lambda x: np.ones(len(x), dtype=bool))
+        bnd_f = _with_floor(bnd, floor)
+        ratio_f = rms_c / bnd_f if math.isfinite(bnd_f) and bnd_f > 0 else math.nan
         n_layers = int(sum(len(t) for t in tabs))
         verdict = _verdict(ratio, bnd, est, kind)
         if case != "ins" and math.isfinite(ratio) and ratio >= DISAGREE_BELOW:
@@ -469,12 +510,14 @@ def _section_aided(cfg: EvalConfig, idx: ResultIndex, summary: dict[str, Any],
                      _pm(100 * c.coverage95, 100 * c.sd_seed_coverage95, 0),
                      _pm(c.mean_nees, c.sd_seed_mean_nees),
                      _f(100 * (1 - c.frac_unusable), 0), _f(bnd), _f(ratio),
-                     verdict])
+                     verdict, _f(floor), _f(bnd_f), _f(ratio_f)])
         summary["aided"].append({"case": label, "aided_case": case, "estimator": est,
                                  "inside_outage": inside, "n_layers": n_layers,
                                  "n_flights": len(tabs), "rms_vec_err": rms_v,
                                  "sd_seed_rms_vec_err": seed_sd(per_seed_v),
                                  "rms_component_err": rms_c, "bound": bnd, "ratio": ratio,
+                                 "air_floor": floor, "bound_with_air_floor": bnd_f,
+                                 "ratio_with_air_floor": ratio_f,
                                  "verdict": verdict,
                                  **dataclasses.asdict(c)})
     out += [md_table(headers, rows), ""]
