@@ -48,65 +48,26 @@ from typing import Any
 
 import numpy as np
 
-from inswind.estimators.layers import LayerBuilder, LayerConfig, SondeAirModel, sonde_air_variance
-from inswind.models import atmosphere
-from inswind.scenarios.bound_run import scenario_trajectory
+from inswind.estimators.layers import SondeAirModel, sonde_air_variance
+from inswind.scenarios.bound_run import scenario_trajectory, trajectory_air_floor
 from inswind.scenarios.catalog import get_scenario
-from inswind.scenarios.evaluation.bounds import air_floor_rms, air_floor_uv
-
-TRUTH_RATE_HZ = 10.0
+from inswind.scenarios.evaluation.bounds import air_floor_rms
 
 
 def flight_floor(scenario: str, seed: int, duration_s: float | None = None,
                  thickness_m: float = 300.0) -> dict[str, Any]:
-    """Per-layer air floor of one simulated flight (module doc).
-
-    Returns ``t_mid_s`` (layer mid-time after release, s), ``d_uv`` (M, 2) sonde minus air,
-    ``d_balloon_uv`` balloon minus air, ``d_swing_uv`` sonde minus balloon (layer means,
-    m/s) and ``model_sigma`` (M,) the SondeAirModel's per-component sigma (m/s).
-    """
+    """Per-layer air floor of one simulated flight
+    (:func:`inswind.scenarios.bound_run.trajectory_air_floor`) and ``model_sigma`` (M,),
+    the SondeAirModel's per-component sigma for each layer's ascent rate and duration."""
     spec = get_scenario(scenario)
     if duration_s is not None:
         spec = spec.with_overrides(duration_s=float(duration_s))
     traj, spec = scenario_trajectory(spec, seed)
-    step = max(1, int(round(1.0 / (TRUTH_RATE_HZ * traj.dt_s))))
-    idx = np.arange(0, len(traj.t_s), step)
-    idx = idx[np.asarray(traj.launched)[idx]]
-    t_ns = np.round(np.asarray(traj.t_s)[idx] * 1e9).astype(np.int64)
-    sonde = np.asarray(traj.v_n)[idx, :2]
-    balloon = np.asarray(traj.balloon_v_n)[idx, :2]
-    wind = np.asarray(traj.wind_n)[idx, :2]
-    z = atmosphere.geometric_to_geopotential(np.asarray(traj.h_m)[idx])
-    p = atmosphere.pressure_pa(z)
-    lb = LayerBuilder("truth", LayerConfig(thickness_m=thickness_m, sonde_air=None),
-                      z_launch_m=float(z[0]))
-    layers = []
-    for k in range(len(idx)):
-        layers += lb.add(int(t_ns[k]), float(z[k]), float(p[k]), float(sonde[k, 0]),
-                         float(sonde[k, 1]), None)
-    layers += lb.flush()
-    hl = [lw for lw in layers if lw.kind == "height"]
-    t0 = np.array([lw.t_start_ns for lw in hl], dtype=np.int64)
-    t1 = np.array([lw.t_end_ns for lw in hl], dtype=np.int64)
-    mean_sonde = np.array([[lw.u_mps, lw.v_mps] for lw in hl])
-    d = air_floor_uv(t0, t1, t_ns, sonde, wind)
-    # the builder's plain mean and the evaluation's window mean average the same samples
-    assert np.allclose(mean_sonde - (d + _window_mean(t0, t1, t_ns, wind)), 0.0, atol=1e-9)
+    out: dict[str, Any] = trajectory_air_floor(traj, thickness_m=thickness_m)
     model = SondeAirModel()
-    dur = (t1 - t0) / 1e9
-    rate = np.array([(lw.z_top_m - lw.z_bottom_m) for lw in hl]) / np.maximum(dur, 1e-9)
-    sig = np.array([math.sqrt(sonde_air_variance(model, w, T)) for w, T in zip(rate, dur,
-                                                                                 strict=True)])
-    t_rel_ns = int(round(traj.t_launch_s * 1e9))
-    return dict(t_mid_s=(0.5 * (t0 + t1) - t_rel_ns) / 1e9, d_uv=d,
-                d_balloon_uv=air_floor_uv(t0, t1, t_ns, balloon, wind),
-                d_swing_uv=air_floor_uv(t0, t1, t_ns, sonde, balloon), model_sigma=sig)
-
-
-def _window_mean(t0: np.ndarray, t1: np.ndarray, t_ns: np.ndarray, x: np.ndarray) -> np.ndarray:
-    from inswind.scenarios.evaluation.metrics import layer_truth_means
-
-    return layer_truth_means(t0, t1, t_ns, x)[0].reshape(-1, 2)
+    out["model_sigma"] = np.array([math.sqrt(sonde_air_variance(model, w, T)) for w, T in
+                                   zip(out["ascent_mps"], out["duration_s"], strict=True)])
+    return out
 
 
 def pooled(flights: list[dict[str, Any]], mask_of: Any = None) -> dict[str, float]:

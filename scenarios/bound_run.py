@@ -48,7 +48,7 @@ from inswind.scenarios.simulate import internal_temperature_k, make_wind_field
 
 __all__ = ["AIDING_NAMES", "BoundRunError", "DEFAULT_SCENARIO", "bound_samples",
            "parse_aiding", "run_scenario_bound", "samples_from_trajectory", "scenario_trajectory",
-           "wind_bound_sigma",
+           "trajectory_air_floor", "wind_bound_sigma",
            "register_commands"]
 
 #: trajectory sample rate: the magnetometer's 10 Hz, and 10 samples per 1-s filter step
@@ -114,6 +114,62 @@ def scenario_trajectory(spec: ScenarioSpec, seed: int, *,
                         spin_period_s=spec.spin_period_s,
                         **({} if rate_hz is None else {"rate_hz": rate_hz}))
     return simulate_flight(fcfg, wind, rng_flight), spec
+
+
+AIR_FLOOR_RATE_HZ = 10.0
+"""Rate (Hz) of the truth the air floor averages: the simulator's truth rate."""
+
+
+def trajectory_air_floor(traj: Trajectory, *, thickness_m: float = 300.0
+                         ) -> dict[str, np.ndarray]:
+    """The air floor of a flight: per height layer, the layer mean of the *true* sonde
+    velocity minus the layer-mean true air wind (the floor beneath the bound, which is the
+    error of the sonde's velocity; :mod:`inswind.scenarios.evaluation.bounds`).
+
+    The trajectory's truth at ``AIR_FLOOR_RATE_HZ`` from the release on is fed to the
+    estimators' own :class:`~inswind.estimators.layers.LayerBuilder` (height layers of
+    ``thickness_m`` from the launch height) with the true sonde velocity and the true
+    geopotential height as samples, so each layer mean is the true sonde velocity averaged
+    as an estimator averages its own (with a perfect pressure height); the air over the
+    same closed time span as the evaluation takes it
+    (:func:`inswind.scenarios.evaluation.bounds.air_floor_uv`).
+
+    Returns ``t_start_ns``, ``t_end_ns`` (ns from power-on), ``t_mid_s`` (s after release),
+    ``ascent_mps`` (layer thickness over duration), ``d_uv`` (M, 2) sonde minus air and its
+    parts ``d_balloon_uv`` balloon minus air (line offset and drag lag) and ``d_swing_uv``
+    sonde minus balloon (the swing left in the mean), m/s.
+    """
+    from inswind.estimators.layers import LayerBuilder, LayerConfig
+    from inswind.scenarios.evaluation.bounds import air_floor_uv
+
+    step = max(1, int(round(1.0 / (AIR_FLOOR_RATE_HZ * traj.dt_s))))
+    idx = np.arange(0, len(traj.t_s), step)
+    idx = idx[np.asarray(traj.launched)[idx]]
+    t_ns = np.round(np.asarray(traj.t_s)[idx] * 1e9).astype(np.int64)
+    sonde = np.asarray(traj.v_n)[idx, :2]
+    balloon = np.asarray(traj.balloon_v_n)[idx, :2]
+    wind = np.asarray(traj.wind_n)[idx, :2]
+    z = atmosphere.geometric_to_geopotential(np.asarray(traj.h_m)[idx])
+    p = atmosphere.pressure_pa(z)
+    lb = LayerBuilder("truth", LayerConfig(thickness_m=thickness_m, sonde_air=None),
+                      z_launch_m=float(z[0]))
+    layers = []
+    for k in range(len(idx)):
+        layers += lb.add(int(t_ns[k]), float(z[k]), float(p[k]), float(sonde[k, 0]),
+                         float(sonde[k, 1]), None)
+    layers += lb.flush()
+    hl = [lw for lw in layers if lw.kind == "height"]
+    t0 = np.array([lw.t_start_ns for lw in hl], dtype=np.int64)
+    t1 = np.array([lw.t_end_ns for lw in hl], dtype=np.int64)
+    dur_s = (t1 - t0) / 1e9
+    dz = np.array([lw.z_top_m - lw.z_bottom_m for lw in hl], dtype=float)
+    t_rel_ns = traj.t_launch_s * 1e9
+    return {"t_start_ns": t0, "t_end_ns": t1, "t_mid_s": (0.5 * (t0 + t1) - t_rel_ns) / 1e9,
+            "duration_s": dur_s, "ascent_mps": dz / np.maximum(dur_s, 1e-9),
+            "layer_mean_sonde_uv": np.array([[lw.u_mps, lw.v_mps] for lw in hl]).reshape(-1, 2),
+            "d_uv": air_floor_uv(t0, t1, t_ns, sonde, wind),
+            "d_balloon_uv": air_floor_uv(t0, t1, t_ns, balloon, wind),
+            "d_swing_uv": air_floor_uv(t0, t1, t_ns, sonde, balloon)}
 
 
 def samples_from_trajectory(traj: Trajectory, spec: ScenarioSpec, *,
@@ -300,6 +356,22 @@ def _cmd_bound(args: argparse.Namespace) -> int:
                            scenario=args.scenario, seed=args.seed, duration_s=duration,
                            prelaunch_s=args.prelaunch, gnss_outages_s=args.gnss_outage,
                            config=cfg, profile_path=args.profile)
+    floor = None
+    if args.air_floor:
+        spec0 = get_scenario(args.scenario)
+        ov: dict[str, object] = {}
+        if duration is not None:
+            ov["duration_s"] = float(duration)
+        if args.prelaunch is not None:
+            ov["prelaunch_s"] = float(args.prelaunch)
+        traj, _ = scenario_trajectory(spec0.with_overrides(**ov) if ov else spec0, args.seed,
+                                      profile_path=args.profile)
+        from inswind.scenarios.evaluation.bounds import air_floor_rms
+
+        af = trajectory_air_floor(traj)
+        floor = air_floor_rms(af["d_uv"])
+        out["air_floor_mps"] = floor
+        out["air_floor_layers"] = int(len(af["d_uv"]))
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
@@ -325,6 +397,15 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     print(f"  first above 1 m/s (either component): filter "
           f"{_fmt_t(cast(float | None, out['filter_first_above_1mps_s']))}, smoother "
           f"{_fmt_t(cast(float | None, out['smoother_first_above_1mps_s']))}")
+    if floor is not None:
+        f_e, f_n, s_e, s_n = (np.asarray(c) for c in cols)
+        comp_f = np.hypot(np.sqrt(0.5 * (f_e**2 + f_n**2)), floor)
+        comp_s = np.hypot(np.sqrt(0.5 * (s_e**2 + s_n**2)), floor)
+        print(f"  air floor (layer-mean true sonde velocity minus layer-mean true air, "
+              f"{out['air_floor_layers']} layers of 300 m, RMS per component): {floor:.3g} m/s")
+        print("  bound with air floor, per component sqrt(((E^2 + N^2) / 2) + floor^2) (m/s):")
+        for i, t in enumerate(cast(list[float], out["times_s"])):
+            print(f"  {t:>13.0f} s  filter {comp_f[i]:>8.3g}  smoother {comp_s[i]:>8.3g}")
     return 0
 
 
@@ -361,6 +442,10 @@ def register_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--decoupled-vertical", action="store_true",
                    help="the pressure height fixes the vertical channel only (no path from "
                         "horizontal errors into it, as the project's covariance study)")
+    p.add_argument("--air-floor", action="store_true",
+                   help="also the flight's air floor: RMS per component of the layer-mean "
+                        "true sonde velocity minus the layer-mean true air wind (what no "
+                        "estimator of the sonde's velocity beats), and the bound with it")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_cmd_bound)
 

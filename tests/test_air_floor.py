@@ -3,6 +3,7 @@ closed forms, and its place beside the bound in the report and the outage benchm
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -17,7 +18,7 @@ from inswind.scenarios.evaluation.bounds import (
     air_floor_uv,
     bound_with_air_floor,
 )
-from inswind.scenarios.evaluation.metrics import TruthSeries, layer_table
+from inswind.scenarios.evaluation.metrics import TruthSeries, layer_table, layer_truth_means
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
@@ -177,6 +178,38 @@ def test_floor_benchmark_flies_the_simulators_truth():
     # parts add up: (sonde - balloon) + (balloon - air) = sonde - air
     np.testing.assert_allclose(floor["d_swing_uv"] + floor["d_balloon_uv"], d, atol=1e-12)
     assert len(d) >= 4 and np.all(np.isfinite(d))
+    # the layer builder's plain mean of the true sonde velocity minus the floor is the
+    # evaluation's layer-mean air over the same span
+    traj4, _ = scenario_trajectory(get_scenario("gnss_clean").with_overrides(duration_s=400.0),
+                                   3)
+    t_ns = np.round(np.asarray(traj4.t_s)[::10] * 1e9).astype(np.int64)
+    air, _ = layer_truth_means(floor["t_start_ns"], floor["t_end_ns"], t_ns,
+                               np.asarray(traj4.wind_n)[::10])
+    np.testing.assert_allclose(floor["layer_mean_sonde_uv"] - d, air, atol=1e-9)
+    assert np.all(floor["model_sigma"] > 0)
+
+
+def test_bound_command_states_the_flights_air_floor(capsys):
+    from inswind.cli import main
+    from inswind.scenarios.bound_run import scenario_trajectory, trajectory_air_floor
+    from inswind.scenarios.catalog import get_scenario
+
+    argv = ["bound", "--sensors", "tactical", "--calibration", "factory", "--aiding",
+            "baro,mag,gnss", "--scenario", "gnss_clean", "--duration", "300", "--prelaunch",
+            "30", "--times", "60,300", "--seed", "2"]
+    assert main(argv + ["--json"]) == 0
+    assert "air_floor_mps" not in json.loads(capsys.readouterr().out)
+    assert main(argv + ["--json", "--air-floor"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    spec = get_scenario("gnss_clean").with_overrides(duration_s=300.0, prelaunch_s=30.0)
+    traj, _ = scenario_trajectory(spec, 2)
+    assert got["air_floor_mps"] == pytest.approx(
+        air_floor_rms(trajectory_air_floor(traj)["d_uv"]), rel=1e-12)
+    assert 0.01 < got["air_floor_mps"] < 2.0
+    assert main(argv + ["--air-floor"]) == 0
+    text = capsys.readouterr().out
+    comp = math.sqrt(0.5 * (got["smoother_e"][1] ** 2 + got["smoother_n"][1] ** 2))
+    assert "air floor" in text and f"{math.hypot(comp, got['air_floor_mps']):.3g}" in text
 
 
 def test_evaluation_report_states_the_floor_beside_the_plain_bound():
