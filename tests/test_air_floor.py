@@ -248,3 +248,13 @@ def test_evaluation_report_states_the_floor_beside_the_plain_bound():
     np.testing.assert_allclose(row["ratio_with_air_floor"], 1.0 / math.hypot(2.0, floor),
                                rtol=1e-9)
     assert "bound with air floor (m/s)" in rep.markdown and "bound 1-sigma (m/s)" in rep.markdown
+
+
+def test_tracking_benchmark_pools_seeds_as_computed_by_hand():
+    bench = load_benchmark("tracking_elevation")
+    # bin 0: seed 1 layers 1, 3 (mean 2), seed 2 layer 5 -> pooled mean 3, per-seed 2 and 5:
+    # sd sqrt(4.5) = 2.12; bin 2 only seed 1
+    rows = {"radar": {0: {1: [1.0, 3.0], 2: [5.0]}, 2: {1: [0.5]}}}
+    text = bench.table(rows, [1, 2], markdown=True)
+    assert "| radar | 3.00 ± 2.12 [3] | - | 0.50 [1] | - |" in text
+    assert "seeds 1,2" in text
