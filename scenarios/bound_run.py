@@ -135,7 +135,8 @@ def trajectory_air_floor(traj: Trajectory, *, thickness_m: float = 300.0
     (:func:`inswind.scenarios.evaluation.bounds.air_floor_uv`).
 
     Returns ``t_start_ns``, ``t_end_ns`` (ns from power-on), ``t_mid_s`` (s after release),
-    ``ascent_mps`` (layer thickness over duration), ``d_uv`` (M, 2) sonde minus air and its
+    ``duration_s``, ``ascent_mps`` (climb of the true height over the layer's span over its
+    duration), ``d_uv`` (M, 2) sonde minus air and its
     parts ``d_balloon_uv`` balloon minus air (line offset and drag lag) and ``d_swing_uv``
     sonde minus balloon (the swing left in the mean), m/s.
     """
@@ -162,7 +163,8 @@ def trajectory_air_floor(traj: Trajectory, *, thickness_m: float = 300.0
     t0 = np.array([lw.t_start_ns for lw in hl], dtype=np.int64)
     t1 = np.array([lw.t_end_ns for lw in hl], dtype=np.int64)
     dur_s = (t1 - t0) / 1e9
-    dz = np.array([lw.z_top_m - lw.z_bottom_m for lw in hl], dtype=float)
+    # climb over the layer's own samples (a flushed top layer holds less than its thickness)
+    dz = np.interp(t1, t_ns, z) - np.interp(t0, t_ns, z)
     t_rel_ns = traj.t_launch_s * 1e9
     return {"t_start_ns": t0, "t_end_ns": t1, "t_mid_s": (0.5 * (t0 + t1) - t_rel_ns) / 1e9,
             "duration_s": dur_s, "ascent_mps": dz / np.maximum(dur_s, 1e-9),
