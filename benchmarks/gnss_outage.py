@@ -25,13 +25,21 @@ vector sigma ``hypot(sigma_u, sigma_v)``, the share of outage layers flagged usa
 (quality not ``unusable``) and with an error below 1 m/s, the coverage of the 95 % error
 ellipse and the mean NEES (diagonal covariance; layers without sigma count as not covered,
 ``scenarios/evaluation/metrics.py``), the RMS component error, the RMS component bound
-over the same layers, and their ratio measured / bound.
+over the same layers, and their ratio measured / bound; then the air floor: per layer the
+layer mean of the true sonde velocity minus the layer-mean true air wind over the
+layer's own span (:func:`inswind.scenarios.evaluation.bounds.air_floor_uv`, what no
+estimator of the sonde's velocity beats: the bound is the sonde's), its RMS per component
+over the same layers, the bound with it ``sqrt(bound^2 + floor^2)`` and the ratio
+measured / bound with the floor. Records carry per layer ``floor_u``, ``floor_v`` and
+``floor`` (the flight's RMS over all its height layers after release); records without
+them leave the floor columns empty.
 
 Each flight's per-layer record is appended to ``--out`` (JSON lines) as soon as it is
 done; a rerun with the same ``--out`` skips the flights already there, and
-``--summary-only`` prints the table from the file. The last column is the RMS component
-error and bound of the same flights' layers with a fix throughout (after release): the
-estimator's floor with GNSS, to read the outage figures against.
+``--summary-only`` prints the table from the file. The last two columns are the RMS
+component error and bound, and the air floor and bound with it, of the same flights'
+layers with a fix throughout (after release): the estimator's floor with GNSS, to read the
+outage figures against.
 
     python benchmarks/gnss_outage.py --seeds 1,2,3 --outages 300,600,1200 \\
         --presets consumer,industrial,tactical --calibrations none,factory \\
