@@ -47,7 +47,8 @@ from inswind.scenarios.catalog import ScenarioSpec, get_scenario
 from inswind.scenarios.simulate import internal_temperature_k, make_wind_field
 
 __all__ = ["AIDING_NAMES", "BoundRunError", "DEFAULT_SCENARIO", "bound_samples",
-           "parse_aiding", "run_scenario_bound", "samples_from_trajectory", "wind_bound_sigma",
+           "parse_aiding", "run_scenario_bound", "samples_from_trajectory", "scenario_trajectory",
+           "trajectory_air_floor", "wind_bound_sigma",
            "register_commands"]
 
 #: trajectory sample rate: the magnetometer's 10 Hz, and 10 samples per 1-s filter step
@@ -83,6 +84,20 @@ def bound_samples(spec: ScenarioSpec, seed: int, *, profile_path: str | Path | N
                   rate_hz: float = SAMPLE_RATE_HZ) -> BoundSamples:
     """The true trajectory of ``spec`` and ``seed`` (the simulator's wind and flight
     streams) at ``rate_hz``, as the covariance analysis takes it."""
+    traj, spec = scenario_trajectory(spec, seed, profile_path=profile_path, rate_hz=rate_hz)
+    return samples_from_trajectory(traj, spec, rate_hz=rate_hz)
+
+
+def scenario_trajectory(spec: ScenarioSpec, seed: int, *,
+                        profile_path: str | Path | None = None,
+                        rate_hz: float | None = None) -> tuple[Trajectory, ScenarioSpec]:
+    """The true trajectory (wind field, balloon and pendulum motion) of ``spec`` and
+    ``seed`` from the simulator's wind and flight streams, without the sensors, and the
+    spec it flew (a sounding-driven flight launches from the sounding's site).
+
+    ``rate_hz``: the trajectory's rate; None: the flight model's own (100 Hz, the rate of
+    :func:`inswind.scenarios.simulate.simulate_scenario`, whose truth it then equals).
+    """
     rng_wind, rng_flight = _trajectory_rngs(spec, seed)
     if spec.needs_profile and profile_path is not None:
         # a sounding-driven flight launches from the sounding's own site, as simulated
@@ -96,8 +111,67 @@ def bound_samples(spec: ScenarioSpec, seed: int, *, profile_path: str | Path | N
     fcfg = FlightConfig(lat0_deg=lat0_deg, lon0_deg=lon0_deg, h0_m=h0_m,
                         prelaunch_s=spec.prelaunch_s, duration_s=spec.duration_s,
                         ascent_rate_mps=spec.ascent_rate_mps, line_length_m=spec.line_length_m,
-                        spin_period_s=spec.spin_period_s, rate_hz=rate_hz)
-    return samples_from_trajectory(simulate_flight(fcfg, wind, rng_flight), spec, rate_hz=rate_hz)
+                        spin_period_s=spec.spin_period_s,
+                        **({} if rate_hz is None else {"rate_hz": rate_hz}))
+    return simulate_flight(fcfg, wind, rng_flight), spec
+
+
+AIR_FLOOR_RATE_HZ = 10.0
+"""Rate (Hz) of the truth the air floor averages: the simulator's truth rate."""
+
+
+def trajectory_air_floor(traj: Trajectory, *, thickness_m: float = 300.0
+                         ) -> dict[str, np.ndarray]:
+    """The air floor of a flight: per height layer, the layer mean of the *true* sonde
+    velocity minus the layer-mean true air wind (the floor beneath the bound, which is the
+    error of the sonde's velocity; :mod:`inswind.scenarios.evaluation.bounds`).
+
+    The trajectory's truth at ``AIR_FLOOR_RATE_HZ`` from the release on is fed to the
+    estimators' own :class:`~inswind.estimators.layers.LayerBuilder` (height layers of
+    ``thickness_m`` from the launch height) with the true sonde velocity and the true
+    geopotential height as samples, so each layer mean is the true sonde velocity averaged
+    as an estimator averages its own (with a perfect pressure height); the air over the
+    same closed time span as the evaluation takes it
+    (:func:`inswind.scenarios.evaluation.bounds.air_floor_uv`).
+
+    Returns ``t_start_ns``, ``t_end_ns`` (ns from power-on), ``t_mid_s`` (s after release),
+    ``duration_s``, ``ascent_mps`` (climb of the true height over the layer's span over its
+    duration), ``d_uv`` (M, 2) sonde minus air and its
+    parts ``d_balloon_uv`` balloon minus air (line offset and drag lag) and ``d_swing_uv``
+    sonde minus balloon (the swing left in the mean), m/s.
+    """
+    from inswind.estimators.layers import LayerBuilder, LayerConfig
+    from inswind.scenarios.evaluation.bounds import air_floor_uv
+
+    step = max(1, int(round(1.0 / (AIR_FLOOR_RATE_HZ * traj.dt_s))))
+    idx = np.arange(0, len(traj.t_s), step)
+    idx = idx[np.asarray(traj.launched)[idx]]
+    t_ns = np.round(np.asarray(traj.t_s)[idx] * 1e9).astype(np.int64)
+    sonde = np.asarray(traj.v_n)[idx, :2]
+    balloon = np.asarray(traj.balloon_v_n)[idx, :2]
+    wind = np.asarray(traj.wind_n)[idx, :2]
+    z = atmosphere.geometric_to_geopotential(np.asarray(traj.h_m)[idx])
+    p = atmosphere.pressure_pa(z)
+    lb = LayerBuilder("truth", LayerConfig(thickness_m=thickness_m, sonde_air=None),
+                      z_launch_m=float(z[0]))
+    layers = []
+    for k in range(len(idx)):
+        layers += lb.add(int(t_ns[k]), float(z[k]), float(p[k]), float(sonde[k, 0]),
+                         float(sonde[k, 1]), None)
+    layers += lb.flush()
+    hl = [lw for lw in layers if lw.kind == "height"]
+    t0 = np.array([lw.t_start_ns for lw in hl], dtype=np.int64)
+    t1 = np.array([lw.t_end_ns for lw in hl], dtype=np.int64)
+    dur_s = (t1 - t0) / 1e9
+    # climb over the layer's own samples (a flushed top layer holds less than its thickness)
+    dz = np.interp(t1, t_ns, z) - np.interp(t0, t_ns, z)
+    t_rel_ns = traj.t_launch_s * 1e9
+    return {"t_start_ns": t0, "t_end_ns": t1, "t_mid_s": (0.5 * (t0 + t1) - t_rel_ns) / 1e9,
+            "duration_s": dur_s, "ascent_mps": dz / np.maximum(dur_s, 1e-9),
+            "layer_mean_sonde_uv": np.array([[lw.u_mps, lw.v_mps] for lw in hl]).reshape(-1, 2),
+            "d_uv": air_floor_uv(t0, t1, t_ns, sonde, wind),
+            "d_balloon_uv": air_floor_uv(t0, t1, t_ns, balloon, wind),
+            "d_swing_uv": air_floor_uv(t0, t1, t_ns, sonde, balloon)}
 
 
 def samples_from_trajectory(traj: Trajectory, spec: ScenarioSpec, *,
@@ -284,6 +358,22 @@ def _cmd_bound(args: argparse.Namespace) -> int:
                            scenario=args.scenario, seed=args.seed, duration_s=duration,
                            prelaunch_s=args.prelaunch, gnss_outages_s=args.gnss_outage,
                            config=cfg, profile_path=args.profile)
+    floor = None
+    if args.air_floor:
+        spec0 = get_scenario(args.scenario)
+        ov: dict[str, object] = {}
+        if duration is not None:
+            ov["duration_s"] = float(duration)
+        if args.prelaunch is not None:
+            ov["prelaunch_s"] = float(args.prelaunch)
+        traj, _ = scenario_trajectory(spec0.with_overrides(**ov) if ov else spec0, args.seed,
+                                      profile_path=args.profile)
+        from inswind.scenarios.evaluation.bounds import air_floor_rms
+
+        af = trajectory_air_floor(traj)
+        floor = air_floor_rms(af["d_uv"])
+        out["air_floor_mps"] = floor
+        out["air_floor_layers"] = int(len(af["d_uv"]))
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
@@ -309,6 +399,15 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     print(f"  first above 1 m/s (either component): filter "
           f"{_fmt_t(cast(float | None, out['filter_first_above_1mps_s']))}, smoother "
           f"{_fmt_t(cast(float | None, out['smoother_first_above_1mps_s']))}")
+    if floor is not None:
+        f_e, f_n, s_e, s_n = (np.asarray(c) for c in cols)
+        comp_f = np.hypot(np.sqrt(0.5 * (f_e**2 + f_n**2)), floor)
+        comp_s = np.hypot(np.sqrt(0.5 * (s_e**2 + s_n**2)), floor)
+        print(f"  air floor (layer-mean true sonde velocity minus layer-mean true air, "
+              f"{out['air_floor_layers']} layers of 300 m, RMS per component): {floor:.3g} m/s")
+        print("  bound with air floor, per component sqrt(((E^2 + N^2) / 2) + floor^2) (m/s):")
+        for i, t in enumerate(cast(list[float], out["times_s"])):
+            print(f"  {t:>13.0f} s  filter {comp_f[i]:>8.3g}  smoother {comp_s[i]:>8.3g}")
     return 0
 
 
@@ -345,6 +444,10 @@ def register_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--decoupled-vertical", action="store_true",
                    help="the pressure height fixes the vertical channel only (no path from "
                         "horizontal errors into it, as the project's covariance study)")
+    p.add_argument("--air-floor", action="store_true",
+                   help="also the flight's air floor: RMS per component of the layer-mean "
+                        "true sonde velocity minus the layer-mean true air wind (what no "
+                        "estimator of the sonde's velocity beats), and the bound with it")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_cmd_bound)
 
