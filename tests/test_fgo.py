@@ -550,6 +550,26 @@ def test_levenberg_marquardt_resumed_reaches_closed_form(scaling) -> None:
     np.testing.assert_allclose(sol.atVector(v), 1.6, atol=1e-9)
 
 
+def test_levenberg_marquardt_velocity_tolerance_stops_at_the_damping_floor() -> None:
+    """``velocity_tol_mps`` ends a run at the first accepted step taken at the damping
+    floor whose largest velocity change is within the tolerance; without it the run goes
+    on until the error decrease is below ``rel_tol``. The weighted mean 1.6 is reached
+    from 0 in one undamped step (a linear problem in v), so a tolerance above that step
+    (1.6 m/s) stops there and one below it does not."""
+    from inswind.estimators.fgo.solver.levenberg_marquardt import LevenbergMarquardt
+
+    g, init, _, v = _lm_problem()
+    runs = {}
+    for tol in (None, 2.0, 1.0):
+        lm = LevenbergMarquardt(g, rel_tol=1e-12, abs_tol=1e-14, lambda_initial=1e-7,
+                                lambda_min=1e-7, velocity_tol_mps=tol)
+        sol, info = lm.run(init, 50)
+        runs[tol] = info["iterations"]
+        np.testing.assert_allclose(sol.atVector(v), 1.6, atol=1e-6)
+    assert runs[2.0] == 1
+    assert runs[None] > 1 and runs[1.0] > 1
+
+
 def test_keyframe_dissection_ordering_solves_a_chain_exactly() -> None:
     """The nested-dissection order holds every key once, the flight constants last, each
     half's keys before its separator keyframe; eliminating a linear keyframe chain (plus

@@ -177,3 +177,20 @@ def test_keyframe_rate_sets_the_spacing_after_launch() -> None:
         spacing[rate] = float(np.median(np.diff(t[-10:])))
     assert spacing[1.0] == pytest.approx(1.0, abs=1e-6)
     assert spacing[0.5] == pytest.approx(2.0, abs=1e-6)
+
+
+def test_batch_refresh_passes_bound_the_re_evaluations(frames) -> None:  # type: ignore[no-untyped-def]
+    """``batch.refresh_passes`` is the most re-evaluations of gravity and the model field
+    at the solution (each followed by a re-solve); ``refresh_min_shift_m`` = 0 makes every
+    allowed one happen."""
+    from inswind.estimators.fgo import BatchConfig, FactorGraphEstimator
+
+    done = {}
+    for passes in (0, 1, 2):
+        est = FactorGraphEstimator(FactorGraphConfig(
+            calibration="ground_calibrated", sensor_suite="navigation", mode="batch",
+            batch=BatchConfig(refresh_passes=passes, refresh_min_shift_m=0.0)))
+        for f in frames:
+            est.push(f)
+        done[passes] = est.finish().diagnostics["batch_refreshes"]
+    assert done == {0: 0, 1: 1, 2: 2}
