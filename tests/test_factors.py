@@ -364,13 +364,13 @@ def test_mean_magnetometer_derotates_samples() -> None:
     w = np.array([0.0, 0.0, 0.3 * 0.1])
     C = [gtsam.Rot3.Expmap(w * (j + 1)).matrix() for j in range(10)]  # C_{t b_j}
     mags = [tuple((Cj.T @ b_t + hi).tolist()) for Cj in C]
-    m, M, n = mean_magnetometer(_frame([tuple(w)] * 10, mags), True)
+    m, M, n = mean_magnetometer(_frame([tuple(w)] * 10, mags))
     assert n == 10
     expected = C[-1].T @ b_t + M @ hi
     np.testing.assert_allclose(m * 1e6, expected, atol=1e-9)
     M_ref = np.mean([C[-1].T @ Cj for Cj in C], axis=0)
     np.testing.assert_allclose(M, M_ref, atol=1e-12)
-    m1, M1, n1 = mean_magnetometer(_frame([tuple(w)] * 10, mags), False)
+    m1, M1, n1 = mean_magnetometer(_frame([tuple(w)], mags[-1:]))
     assert n1 == 1 and np.allclose(M1, np.eye(3))
     np.testing.assert_allclose(m1 * 1e6, mags[-1], atol=1e-12)
 

@@ -474,7 +474,7 @@ class GraphBuilder:
         f_b = dv.sum(axis=0) / T
         theta, gamma = level_alignment(f_b)
         b0 = geomagnetic.geomagnetic_field(lat0, lon0, st.h_m, year)
-        m_b, _, _ = mean_magnetometer(frame, True)
+        m_b, _, _ = mean_magnetometer(frame)
         psi = compass_psi(m_b, theta, gamma, b0.declination_rad)
         C_tb = np.asarray(C_nb_from_euler(psi, theta, gamma))
         self._last_acc = f_b

@@ -138,7 +138,7 @@ def _baro_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     return [rec]
 
 
-def mean_magnetometer(frame: TelemetryFrame, average: bool) -> tuple[FloatArray, FloatArray, int]:
+def mean_magnetometer(frame: TelemetryFrame) -> tuple[FloatArray, FloatArray, int]:
     """The frame's magnetometer reading in the body frame at ``t_ns`` (T).
 
     Sample ``i`` of ``mag_b_ut`` is taken at the end of increment ``n - len + i``. Each
@@ -148,10 +148,10 @@ def mean_magnetometer(frame: TelemetryFrame, average: bool) -> tuple[FloatArray,
 
         m_mean = C_bt b_t + M b_hi,    M = mean_j C_{b_end b_j}
 
-    Returns ``(m_mean_b_t, M, n_samples)``; with ``average=False`` the last sample and I.
+    Returns ``(m_mean_b_t, M, n_samples)``; a frame with one sample gives it and I.
     """
     mags = np.asarray(frame.mag_b_ut, dtype=float) * 1e-6
-    if not average or len(mags) == 1:
+    if len(mags) == 1:
         return mags[-1], np.eye(3), 1
     dth = np.asarray(frame.imu.dtheta_b_rad, dtype=float)
     n = len(dth)
@@ -208,7 +208,7 @@ def mag_axis_error_sigmas(cfg: FactorGraphConfig) -> FloatArray:
 @register_measurement("mag")
 def _mag_factory(ctx: MeasurementContext) -> list[MeasurementRecord]:
     cfg, noise, kf = ctx.config, ctx.noise, ctx.keyframe
-    m_b, M, n = mean_magnetometer(ctx.frame, True)
+    m_b, M, n = mean_magnetometer(ctx.frame)
     ax = MAG_AXIS_ERROR_KEY if estimates_mag_axis_error(cfg) else None
     axis_white = 0.0 if ax is not None else noise.mag_axis_error_t
     sigma = math.sqrt(noise.mag_sample_sigma_t**2 / n + axis_white**2
