@@ -44,7 +44,6 @@ from inswind.estimators.fgo import (
     FactorGraphEstimator,
     V,
     X,
-    _C_tn,
 )
 from inswind.estimators.fgo.solver.levenberg_marquardt import (
     LevenbergMarquardt,
@@ -53,6 +52,11 @@ from inswind.estimators.fgo.solver.levenberg_marquardt import (
 from inswind.models import earth, onboard
 from inswind.models.sensors import TriadErrorModel, get_suite
 from inswind.scenarios.simulate import simulate_scenario, stream_rngs
+
+
+def _C_tn(origin, lat: float, lon: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """``C_tn`` at (lat, lon) for the tangent frame at ``origin``."""
+    return np.asarray(earth.C_tn(lat, lon, origin.lat0_rad, origin.lon0_rad))
 
 
 def _kinds(graph: gtsam.NonlinearFactorGraph, records: list) -> list[str]:  # type: ignore[type-arg]
