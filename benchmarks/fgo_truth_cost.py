@@ -49,14 +49,9 @@ from inswind.estimators.fgo.solver.levenberg_marquardt import (
     LevenbergMarquardt,
     keyframe_dissection_ordering,
 )
-from inswind.models import earth, onboard
+from inswind.models import earth, geodesy, onboard
 from inswind.models.sensors import TriadErrorModel, get_suite
 from inswind.scenarios.simulate import simulate_scenario, stream_rngs
-
-
-def _C_tn(origin, lat: float, lon: float) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """``C_tn`` at (lat, lon) for the tangent frame at ``origin``."""
-    return np.asarray(earth.C_tn(lat, lon, origin.lat0_rad, origin.lon0_rad))
 
 
 def _kinds(graph: gtsam.NonlinearFactorGraph, records: list) -> list[str]:  # type: ignore[type-arg]
@@ -193,7 +188,7 @@ def main() -> None:
         lat, lon, h = float(traj.lat_rad[i]), float(traj.lon_rad[i]), float(traj.h_m[i])
         r_e = np.asarray(earth.geodetic_to_ecef(lat, lon, h))
         p_t = origin.C_et.T @ (r_e - origin.r0_e)
-        C_tn = _C_tn(origin, lat, lon)
+        C_tn = geodesy.C_tn_scalar(origin.C_et, lat, lon)
         truth.update(X(kf.index), gtsam.Pose3(gtsam.Rot3(C_tn @ traj.C_nb[i]), p_t))
         truth.update(V(kf.index), C_tn @ traj.v_n[i])
         sel = (frame_t > prev_t) & (frame_t <= kf.t_ns)
@@ -240,7 +235,7 @@ def main() -> None:
         for kf in kfs:
             if abs(kf_t[kf.index] - T) <= 60.0:
                 lat, lon, _ = origin.geodetic(truth.atPose3(X(kf.index)).translation())
-                d = _C_tn(origin, lat, lon).T @ (vals.atVector(V(kf.index))
+                d = geodesy.C_tn_scalar(origin.C_et, lat, lon).T @ (vals.atVector(V(kf.index))
                                                  - truth.atVector(V(kf.index)))
                 e.extend(d[:2])
         return float(np.sqrt(np.mean(np.square(e)))) if e else float("nan")
@@ -300,7 +295,8 @@ def main() -> None:
                 continue
             e = []
             for kf in sel:
-                C_tn = _C_tn(origin, *origin.geodetic(truth.atPose3(X(kf.index)).translation())[:2])
+                lat, lon, _ = origin.geodetic(truth.atPose3(X(kf.index)).translation())
+                C_tn = geodesy.C_tn_scalar(origin.C_et, lat, lon)
                 d = C_tn.T @ (vals.atVector(V(kf.index)) - truth.atVector(V(kf.index)))
                 e.extend(d[:2])
             cells.append(f"{name} {float(np.sqrt(np.mean(np.square(e)))):8.3f}")
