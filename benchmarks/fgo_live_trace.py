@@ -35,7 +35,7 @@ import gtsam
 import msgspec
 import numpy as np
 
-from inswind.estimators import graph as gr
+from inswind.estimators import fgo as gr
 from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, apply_overrides
 from inswind.estimators.layers import LayerConfig, LiveGuardConfig
 from inswind.models import earth
