@@ -1,13 +1,17 @@
 """Where the live (fixed-lag) factor graph's per-frame p99 comes from.
 
     nice -n 10 .venv/bin/python benchmarks/fgo_live_frame_cost.py out/t2tac.mcap \
-        --sensors tactical --calibration factory
+        --sensors tactical --calibration factory [--set covariance_spread_frames=0]
 
 Pushes a recorded flight frame by frame through ``FactorGraphEstimator(mode="fixed_lag")``
-and splits the per-frame wall time (median, p99) into the frames that complete a layer
-(they take the layer's joint marginal, ``ConsistentMarginals.joint``, and the live guard's
-test) and all the others; it also times ``ConsistentMarginals.joint`` itself, split into
-linearising the window (``linearised``) and the QR marginal (``marginal_of``).
+and splits the per-frame wall time (median, p99) into the frames that close a layer or
+level (the probe builder's, or with ``covariance_spread_frames=0`` the provisional
+builder's), the frames that run a step of a layer's joint marginal (``JointJob.step``,
+:mod:`inswind.estimators.marginals`) and all the others. It times the joint marginal's
+parts too: linearising the window and the QR elimination with the keys' covariance, per
+layer, and the largest single step. With ``--check`` every joint marginal is also taken
+by a dense Householder QR of the whole linear system (LAPACK) and the largest difference
+(relative to the matrix's largest entry) is printed (slow: a check, not a timing).
 """
 
 from __future__ import annotations
@@ -18,25 +22,65 @@ import time
 
 import gtsam
 import numpy as np
+import scipy.linalg as sla
 
 from inswind.contract.mcap_io import read_flight
 from inswind.estimators import marginals
 from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
 
-_T = {"linearise_s": 0.0, "marginal_s": 0.0, "calls": 0}
+_T: dict[str, list[float]] = {"step_ms": [], "lin_ms": [], "elim_ms": []}
+_ERR: dict[str, list[float]] = {"vs_dense": []}
+_FRAME = {"steps": 0}
 
 
-def _timed_joint(self: marginals.ConsistentMarginals, keys: list[int],
-                 estimate: gtsam.Values) -> np.ndarray:
-    """``ConsistentMarginals.joint`` with its two steps timed (the same calls)."""
-    t0 = time.perf_counter()
-    lin = self.linearised(estimate)
-    t1 = time.perf_counter()
-    out = self.marginal_of(lin, keys)
-    _T["linearise_s"] += t1 - t0
-    _T["marginal_s"] += time.perf_counter() - t1
-    _T["calls"] += 1
-    return out
+def _dense(job: marginals.JointJob) -> np.ndarray:
+    """The keys' covariance from a dense QR of the job's whole linear system."""
+    keys = job.keys
+    ks: set[int] = set()
+    for i in range(job.linear.size()):
+        f = job.linear.at(i)
+        if f is not None:
+            ks.update(int(k) for k in f.keys())
+    order = gtsam.Ordering()
+    for k in [k for k in sorted(ks) if k not in set(keys)] + keys:
+        order.push_back(k)
+    A, _ = job.linear.jacobian(order)
+    assert job.result is not None
+    n, nk = A.shape[1], job.result.shape[0]
+    R = sla.qr(A, mode="r")[0][:n]
+    Ri = sla.lapack.dtrtri(R[n - nk:, n - nk:], lower=0)[0]
+    return np.asarray(Ri @ Ri.T)
+
+
+def _instrument(check: bool) -> None:
+    step = marginals.JointJob.step
+
+    def timed_step(self: marginals.JointJob) -> bool:
+        in_lin = bool(self._lin_parts) or self.steps == 1
+        t0 = time.perf_counter()
+        if self.steps == 1:  # the unsplit job: time its two halves
+            self.linearise()
+            t1 = time.perf_counter()
+            done = step(self)
+            _T["lin_ms"].append((t1 - t0) * 1e3)
+            _T["elim_ms"].append((time.perf_counter() - t1) * 1e3)
+        else:
+            done = step(self)
+            dt = (time.perf_counter() - t0) * 1e3
+            (_T["lin_ms"] if in_lin else _T["elim_ms"]).append(dt)
+        _T["step_ms"].append((time.perf_counter() - t0) * 1e3)
+        _FRAME["steps"] += 1
+        if done and check and self.result is not None:
+            ref = _dense(self)
+            _ERR["vs_dense"].append(float(np.abs(self.result - ref).max())
+                                    / float(np.abs(ref).max()))
+        return done
+
+    marginals.JointJob.step = timed_step  # type: ignore[method-assign]
+
+
+def _pct(a: np.ndarray, q: float) -> float:
+    return float(np.percentile(a, q)) if a.size else float("nan")
 
 
 def main() -> None:
@@ -45,33 +89,51 @@ def main() -> None:
     ap.add_argument("--sensors", required=True)
     ap.add_argument("--calibration", required=True)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--check", action="store_true",
+                    help="compare every joint marginal with a dense QR (slow)")
     a = ap.parse_args()
     over = {k: json.loads(v) for k, v in (s.split("=", 1) for s in a.set)}
     frames = read_flight(a.flight).frames
-    marginals.ConsistentMarginals.joint = _timed_joint  # type: ignore[method-assign]
-    est = FactorGraphEstimator(FactorGraphConfig(sensor_suite=a.sensors,  # type: ignore[arg-type]
-                                                 calibration=a.calibration,
-                                                 mode="fixed_lag", **over))
-    ms, layer_frame = [], []
+    _instrument(a.check)
+    cfg = FactorGraphConfig(sensor_suite=a.sensors, calibration=a.calibration,  # type: ignore[arg-type]
+                            mode="fixed_lag", **over)
+    est = FactorGraphEstimator(cfg)
+    engine = est._engine  # noqa: SLF001 (diagnostic)
+    ms, closing, stepping = [], [], []
     n_prev = 0
     for f in frames:
+        _FRAME["steps"] = 0
         t0 = time.perf_counter()
         est.push(f)
         ms.append((time.perf_counter() - t0) * 1e3)
-        shadow = est._shadow  # noqa: SLF001 (diagnostic)
-        n = len(shadow.layers) if shadow is not None else 0
-        layer_frame.append(n > n_prev)
+        probe = getattr(engine, "_probe", None) or est._shadow  # noqa: SLF001
+        n = len(probe.layers) + len(probe.levels) if probe is not None else 0
+        closing.append(n > n_prev)
         n_prev = n
+        stepping.append(_FRAME["steps"] > 0 and not closing[-1])
     est.finish()
-    t, lay = np.array(ms), np.array(layer_frame)
-    print(f"{len(t)} frames: median {np.median(t):.2f} ms, p99 {np.percentile(t, 99):.2f} ms")
-    print(f"  {lay.sum()} frames completing a layer: median {np.median(t[lay]):.2f} ms")
-    print(f"  the other {(~lay).sum()}: median {np.median(t[~lay]):.2f} ms, "
-          f"p99 {np.percentile(t[~lay], 99):.2f} ms")
-    c = max(int(_T["calls"]), 1)
-    print(f"  ConsistentMarginals.joint: {_T['calls']} calls, linearise "
-          f"{_T['linearise_s'] * 1e3 / c:.2f} ms, QR marginal {_T['marginal_s'] * 1e3 / c:.2f} "
-          f"ms per call")
+    t, cl, st = np.array(ms), np.array(closing), np.array(stepping)
+    other = ~cl & ~st
+    print(f"covariance_spread_frames={cfg.covariance_spread_frames}")
+    print(f"{len(t)} frames: median {np.median(t):.2f} ms, p99 {_pct(t, 99):.2f} ms, "
+          f"max {t.max():.1f} ms, {int((t > 10.0).sum())} above 10 ms")
+    print(f"  {cl.sum()} frames closing a layer or level: median {np.median(t[cl]):.2f} ms, "
+          f"p99 {_pct(t[cl], 99):.2f} ms")
+    if st.any():
+        print(f"  {st.sum()} frames with a joint-marginal step: median "
+              f"{np.median(t[st]):.2f} ms, p99 {_pct(t[st], 99):.2f} ms")
+    print(f"  the other {other.sum()}: median {np.median(t[other]):.2f} ms, "
+          f"p99 {_pct(t[other], 99):.2f} ms")
+    steps = max(cfg.covariance_spread_frames, 1)
+    n_jobs = max(len(_T["step_ms"]) // steps, 1)
+    print(f"  joint marginals: {n_jobs}, per marginal linearise "
+          f"{sum(_T['lin_ms']) / n_jobs:.2f} ms, eliminate + keys' covariance "
+          f"{sum(_T['elim_ms']) / n_jobs:.2f} ms; steps: median "
+          f"{np.median(_T['step_ms']):.2f} ms, max {max(_T['step_ms']):.2f} ms")
+    if a.check:
+        e = np.array(_ERR["vs_dense"])
+        print(f"  vs a dense QR of the whole window: max {e.max():.2e}, median "
+              f"{np.median(e):.2e} of the largest entry")
 
 
 if __name__ == "__main__":

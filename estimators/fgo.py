@@ -103,7 +103,7 @@ from inswind.estimators.levenberg_marquardt import (
     solve_levenberg_marquardt,
 )
 from inswind.estimators.mag_block import MagnetometerBlock, SplitGraph
-from inswind.estimators.marginals import ConsistentMarginals, QrMarginals
+from inswind.estimators.marginals import ConsistentMarginals, JointJob, QrMarginals
 
 __all__ = [
     "ESTIMATOR_NAME",
@@ -479,6 +479,49 @@ class _WindowEntry:
     records: list[MeasurementRecord]
 
 
+class _LayerCovJob:
+    """A layer's joint marginal (:class:`~inswind.estimators.marginals.JointJob`) with what
+    its mean covariance and the live guard's test take from the estimate it was started
+    at (the keys' east/north rows; the constants' values, blocks and field, the time)."""
+
+    def __init__(self, t0_ns: int, t1_ns: int, job: JointJob, rows: list[FloatArray],
+                 guard: tuple[float, FloatArray, list[slice], Any] | None) -> None:
+        self.t0_ns, self.t1_ns = t0_ns, t1_ns
+        self.job, self.rows, self.guard = job, rows, guard
+        self.failed = False
+
+    @property
+    def done(self) -> bool:
+        return self.failed or self.job.done
+
+    def step(self) -> None:
+        if not self.done:
+            try:
+                self.job.step()
+            except (RuntimeError, IndexError, ValueError):
+                self.failed = True
+
+    def run(self) -> None:
+        while not self.done:
+            self.step()
+
+    def result(self, guard: LiveGuard | None) -> FloatArray | None:
+        """The layer's mean covariance (``None`` if the marginal failed), through the
+        guard's test when it has one (:meth:`LiveGuard.check`)."""
+        joint = self.job.result
+        if self.failed or joint is None:
+            return None
+        rows = self.rows
+        P = _mean_cov(joint, rows)
+        nv = 3 * len(rows)
+        if guard is not None and self.guard is not None and joint.shape[0] > nv:
+            t_s, g_hat, blocks, field = self.guard
+            C_wg = sum(r @ joint[3 * i:3 * i + 3, nv:] for i, r in enumerate(rows)) / len(rows)
+            P = guard.check(self.t0_ns, self.t1_ns, t_s, g_hat, joint[nv:, nv:],
+                            np.asarray(C_wg), P, blocks, field)
+        return P
+
+
 class _FixedLag:
     """Fixed-lag engine: smoother, window bookkeeping, fallback.
 
@@ -509,6 +552,14 @@ class _FixedLag:
         # the layer covariances (only for a smoother that publishes its layers)
         self.cov = ConsistentMarginals(self.b.global_keys()) if publish else None
         self._cov_s = 0.0
+        # provisional layers whose joint marginal is spread over frames
+        # (covariance_spread_frames, :meth:`_to_shadow`): a probe builder (the same layers,
+        # no covariance) tells which sample closes a layer; the shadow builder's samples
+        # wait, in order, until the jobs of the layers they close are done
+        self._probe: LayerBuilder | None = None
+        self._held: deque[tuple[Keyframe, gtsam.Pose3, FloatArray, list[_LayerCovJob]]] = (
+            deque())
+        self._ready: dict[tuple[int, int], FloatArray | None] = {}
         gcfg = self.cfg.layer.live_guard
         self.guard = (LiveGuard(gcfg) if gcfg.enabled and self.cov is not None
                       and self.b.global_keys() else None)
@@ -542,6 +593,8 @@ class _FixedLag:
 
     def add(self, inc: GraphIncrement) -> list[LayerWind]:
         t0 = time.perf_counter()
+        if self._held:
+            self._advance_cov()
         if self._n_updates == 0 and self.cfg.relinearize_skip > 1:
             # iSAM2 relinearises on every relinearize_skip-th update, counted from the
             # smoother's first: empty updates shift that count by a per-sonde phase, so a
@@ -583,13 +636,11 @@ class _FixedLag:
         elif inc.launch_t_ns is not None and self.est._shadow is not None:
             for e in self.window:
                 if e.kf.t_ns >= inc.launch_t_ns:
-                    self.est._emit(e.kf, est.atPose3(e.kf.x), est.atVector(e.kf.v),
-                                   self.est._shadow, record=False)
+                    self._to_shadow(e.kf, est.atPose3(e.kf.x), est.atVector(e.kf.v))
         elif (inc.keyframe is not None and self.est._shadow is not None
               and not inc.keyframe.prelaunch):
             kf = inc.keyframe
-            self.est._emit(kf, est.atPose3(kf.x), est.atVector(kf.v), self.est._shadow,
-                           record=False)
+            self._to_shadow(kf, est.atPose3(kf.x), est.atVector(kf.v))
         out += self._capture(t_now)
         if inc.keyframe is not None:
             self._times[self._n_times % self._times.size] = time.perf_counter() - t0
@@ -662,6 +713,7 @@ class _FixedLag:
             except (RuntimeError, IndexError, ValueError) as exc:
                 self._fallback(inc, exc)
             self.estimate = self.smoother.calculateEstimate()
+        self._advance_cov(everything=True)
         if self.publish and self.est._shadow is not None:
             self.est._shadow.flush()
         if self.estimate is not None:
@@ -674,8 +726,24 @@ class _FixedLag:
 
     # -- covariance --------------------------------------------------------------------------
     def layer_cov(self, t0_ns: int, t1_ns: int) -> FloatArray | None:
+        """The layer ``[t0_ns, t1_ns]``'s mean covariance: a spread job's result
+        (:meth:`_to_shadow`) if there is one, else the joint marginal at the current
+        estimate, now."""
+        if (t0_ns, t1_ns) in self._ready:
+            return self._ready.pop((t0_ns, t1_ns))
+        job = self._cov_job(t0_ns, t1_ns, 1)
+        if job is None:
+            return None
+        t0 = time.perf_counter()
+        job.run()
+        self._cov_s += time.perf_counter() - t0
+        return job.result(self.guard)
+
+    def _cov_job(self, t0_ns: int, t1_ns: int, steps: int) -> _LayerCovJob | None:
+        """The joint marginal of the layer's velocity keys (and, with the guard, the flight
+        constants) at the current estimate, to be done in ``steps`` steps."""
         est = self.estimate
-        if est is None:
+        if est is None or self.cov is None:
             return None
         kfs = [e.kf for e in self.window if t0_ns <= e.kf.t_ns <= t1_ns and est.exists(e.kf.v)]
         if not kfs:
@@ -683,23 +751,16 @@ class _FixedLag:
         sel = _select(kfs, self.cfg.covariance_keys_per_layer)
         gkeys = ([k for k in self.b.global_keys() if est.exists(k)]
                  if self.guard is not None else [])
-        if self.cov is None:
-            return None
         try:
-            t0 = time.perf_counter()
-            joint = self.cov.joint([kf.v for kf in sel] + gkeys, est)
-            self._cov_s += time.perf_counter() - t0
+            job = self.cov.start([kf.v for kf in sel] + gkeys, est, steps)
         except (RuntimeError, IndexError, ValueError):
             return None
         rows = [_n_rows(self.b.origin, np.asarray(est.atPose3(kf.x).translation()))[0]
                 for kf in sel]
-        P = _mean_cov(joint, rows)
-        if self.guard is not None and gkeys and self.window and joint.shape[0] > 3 * len(sel):
-            nv = 3 * len(sel)
-            C_wg = sum(r @ joint[3 * i:3 * i + 3, nv:] for i, r in enumerate(rows)) / len(rows)
+        guard = None
+        if self.guard is not None and gkeys and self.window:
             vals = [np.atleast_1d(est.atVector(k)) for k in gkeys]
             ends = np.cumsum([0] + [v.size for v in vals])
-            g_hat = np.concatenate(vals)
             blocks = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:], strict=True)]
             field = None
             if FIELD_ERROR_KEY in gkeys:
@@ -708,10 +769,54 @@ class _FixedLag:
                        if self.b.field is not None and est.exists(kf_last.x) else None)
                 field = (blocks[gkeys.index(FIELD_ERROR_KEY)],
                          None if b_t is None else np.asarray(b_t))
-            P = self.guard.check(t0_ns, t1_ns, self.window[-1].kf.t_s, g_hat,
-                                 joint[nv:, nv:], np.asarray(C_wg), P, blocks, field)
+            guard = (self.window[-1].kf.t_s, np.concatenate(vals), blocks, field)
+        return _LayerCovJob(t0_ns, t1_ns, job, rows, guard)
 
-        return P
+    def _to_shadow(self, kf: Keyframe, pose: gtsam.Pose3, vel: FloatArray) -> None:
+        """A keyframe's wind into the provisional layers.
+
+        With ``covariance_spread_frames = n > 0`` the sample goes first into a probe
+        builder (the same layers without covariances); each layer it closes starts a
+        joint-marginal job at this estimate, one step per later frame
+        (:meth:`_advance_cov`), and the provisional builder gets the sample once those
+        jobs are done: the layer appears ``n`` frames after the frame that closed it,
+        with the covariance it would have had in that frame (up to rounding).
+        """
+        n = self.cfg.covariance_spread_frames
+        shadow = self.est._shadow
+        assert shadow is not None
+        if n <= 0:
+            self.est._emit(kf, pose, vel, shadow, record=False)
+            return
+        if self._probe is None:
+            self._probe = LayerBuilder(self.est.name, self.cfg.layer, shadow.z_launch_m)
+        closed = self.est._emit(kf, pose, vel, self._probe, record=False)
+        jobs = [j for j in (self._cov_job(lw.t_start_ns, lw.t_end_ns, n) for lw in closed)
+                if j is not None]
+        if jobs or self._held:
+            self._held.append((kf, pose, vel, jobs))
+        else:
+            self.est._emit(kf, pose, vel, shadow, record=False)
+
+    def _advance_cov(self, everything: bool = False) -> None:
+        """One step of every held layer's job (``everything``: all of them), then the
+        held samples whose jobs are done into the provisional builder, in order."""
+        t0 = time.perf_counter()
+        for _, _, _, jobs in self._held:
+            for j in jobs:
+                if everything:
+                    j.run()
+                else:
+                    j.step()
+        self._cov_s += time.perf_counter() - t0
+        shadow = self.est._shadow
+        while self._held and all(j.done for j in self._held[0][3]):
+            kf, pose, vel, jobs = self._held.popleft()
+            for j in jobs:  # the guard's tests in the order of the layers
+                self._ready[(j.t0_ns, j.t1_ns)] = j.result(self.guard)
+            if shadow is not None:
+                self.est._emit(kf, pose, vel, shadow, record=False)
+            self._ready.clear()
 
     # -- fallback ----------------------------------------------------------------------------
     def _fallback(self, inc: GraphIncrement, exc: BaseException) -> None:

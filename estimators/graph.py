@@ -485,6 +485,13 @@ class FactorGraphConfig:
     layer, launch : LayerConfig, LaunchConfig
     covariance_keys_per_layer : int
         Velocity keys spread through a layer for its mean covariance.
+    covariance_spread_frames : int
+        Fixed-lag: the frames over which a provisional layer's joint marginal is spread
+        (``ConsistentMarginals.start``): the layer enters the provisional profile this
+        many frames after the frame that closed it (at the contract's 1 Hz, seconds), at
+        the estimate of that frame, and each of those frames pays about a
+        ``1 / covariance_spread_frames`` share (~12 ms in all on the tactical flight).
+        ``0``: the whole joint marginal in the closing frame, the layer published there.
     relinearize_threshold : float
         ISAM2 relinearisation threshold (fixed-lag) of the rotation (rad), the biases
         (m/s^2, rad/s) and the magnetic globals.
@@ -577,6 +584,7 @@ class FactorGraphConfig:
     layer: LayerConfig = field(default_factory=LayerConfig)
     launch: LaunchConfig = field(default_factory=LaunchConfig)
     covariance_keys_per_layer: int = 5
+    covariance_spread_frames: int = 6
     relinearize_threshold: float = 0.05
     relinearize_skip: int = 10
     relinearize_position_m: float = 1000.0
@@ -613,6 +621,9 @@ class FactorGraphConfig:
                              f"{sorted(MEASUREMENT_FACTORIES)}")
         if self.covariance_keys_per_layer < 1:
             raise ValueError("covariance_keys_per_layer must be >= 1")
+        if not 0 <= self.covariance_spread_frames <= 10:
+            raise ValueError("covariance_spread_frames must be in [0, 10] (a layer is "
+                             "published within 10 s of closing)")
         if self.baro_factor not in ("linearised", "exact"):
             raise ValueError(f"baro_factor must be 'linearised' or 'exact', got "
                              f"{self.baro_factor!r}")
