@@ -4,7 +4,8 @@
         --sensors tactical --calibration factory [--set covariance_spread_frames=0]
 
 Pushes a recorded flight frame by frame through ``FactorGraphEstimator(mode="fixed_lag")``
-and splits the per-frame wall time (median, p99) into the frames that close a layer or
+and splits the per-frame wall time (median, p99; the thread's CPU time too, which
+other processes on the machine do not inflate) into the frames that close a layer or
 level (the probe builder's, or with ``covariance_spread_frames=0`` the provisional
 builder's), the frames that run a step of a layer's joint marginal (``JointJob.step``,
 :mod:`inswind.estimators.marginals`) and all the others. It times the joint marginal's
@@ -99,13 +100,15 @@ def main() -> None:
                             mode="fixed_lag", **over)
     est = FactorGraphEstimator(cfg)
     engine = est._engine  # noqa: SLF001 (diagnostic)
-    ms, closing, stepping = [], [], []
+    ms, cpu, closing, stepping = [], [], [], []
     n_prev = 0
     for f in frames:
         _FRAME["steps"] = 0
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         est.push(f)
         ms.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.thread_time() - c0) * 1e3)
         probe = getattr(engine, "_probe", None) or est._shadow  # noqa: SLF001
         n = len(probe.layers) + len(probe.levels) if probe is not None else 0
         closing.append(n > n_prev)
@@ -113,17 +116,20 @@ def main() -> None:
         stepping.append(_FRAME["steps"] > 0 and not closing[-1])
     est.finish()
     t, cl, st = np.array(ms), np.array(closing), np.array(stepping)
+    c = np.array(cpu)
     other = ~cl & ~st
     print(f"covariance_spread_frames={cfg.covariance_spread_frames}")
     print(f"{len(t)} frames: median {np.median(t):.2f} ms, p99 {_pct(t, 99):.2f} ms, "
-          f"max {t.max():.1f} ms, {int((t > 10.0).sum())} above 10 ms")
-    print(f"  {cl.sum()} frames closing a layer or level: median {np.median(t[cl]):.2f} ms, "
-          f"p99 {_pct(t[cl], 99):.2f} ms")
+          f"max {t.max():.1f} ms, {int((t > 10.0).sum())} above 10 ms (wall); CPU time of "
+          f"the thread: median {np.median(c):.2f} ms, p99 {_pct(c, 99):.2f} ms")
+    def line(name: str, sel: np.ndarray) -> None:
+        print(f"  {sel.sum()} {name}: median {np.median(t[sel]):.2f} ms, p99 "
+              f"{_pct(t[sel], 99):.2f} ms (CPU {np.median(c[sel]):.2f} / {_pct(c[sel], 99):.2f})")
+
+    line("frames closing a layer or level", cl)
     if st.any():
-        print(f"  {st.sum()} frames with a joint-marginal step: median "
-              f"{np.median(t[st]):.2f} ms, p99 {_pct(t[st], 99):.2f} ms")
-    print(f"  the other {other.sum()}: median {np.median(t[other]):.2f} ms, "
-          f"p99 {_pct(t[other], 99):.2f} ms")
+        line("frames with a joint-marginal step", st)
+    line("other frames", other)
     steps = max(cfg.covariance_spread_frames, 1)
     n_jobs = max(len(_T["step_ms"]) // steps, 1)
     print(f"  joint marginals: {n_jobs}, per marginal linearise "

@@ -489,6 +489,8 @@ class _LayerCovJob:
         self.t0_ns, self.t1_ns = t0_ns, t1_ns
         self.job, self.rows, self.guard = job, rows, guard
         self.failed = False
+        self.started = False  # past the frame that closed the layer
+        self.skipped = 0  # heavy frames passed without a step (:meth:`_FixedLag._advance_cov`)
 
     @property
     def done(self) -> bool:
@@ -560,6 +562,8 @@ class _FixedLag:
         self._held: deque[tuple[Keyframe, gtsam.Pose3, FloatArray, list[_LayerCovJob]]] = (
             deque())
         self._ready: dict[tuple[int, int], FloatArray | None] = {}
+        self._capture_folds = 0  # _capture calls that folded final keyframes
+        self._last_block = -math.inf
         gcfg = self.cfg.layer.live_guard
         self.guard = (LiveGuard(gcfg) if gcfg.enabled and self.cov is not None
                       and self.b.global_keys() else None)
@@ -593,8 +597,6 @@ class _FixedLag:
 
     def add(self, inc: GraphIncrement) -> list[LayerWind]:
         t0 = time.perf_counter()
-        if self._held:
-            self._advance_cov()
         if self._n_updates == 0 and self.cfg.relinearize_skip > 1:
             # iSAM2 relinearises on every relinearize_skip-th update, counted from the
             # smoother's first: empty updates shift that count by a per-sonde phase, so a
@@ -641,7 +643,10 @@ class _FixedLag:
               and not inc.keyframe.prelaunch):
             kf = inc.keyframe
             self._to_shadow(kf, est.atPose3(kf.x), est.atVector(kf.v))
+        folded = self._capture_folds
         out += self._capture(t_now)
+        if self._held:  # a frame that marginalises or folds (the heavy ones) defers steps
+            self._advance_cov(heavy=self._capture_folds > folded or self._marginalised(t_now))
         if inc.keyframe is not None:
             self._times[self._n_times % self._times.size] = time.perf_counter() - t0
             self._n_times += 1
@@ -694,6 +699,7 @@ class _FixedLag:
                 out += self.est._emit(kf, est.atPose3(kf.x), est.atVector(kf.v),
                                       self.est._final, record=True)
         if final and self.cov is not None:
+            self._capture_folds += 1
             t0 = time.perf_counter()
             try:
                 self.cov.finalise(final, est)
@@ -778,9 +784,12 @@ class _FixedLag:
         With ``covariance_spread_frames = n > 0`` the sample goes first into a probe
         builder (the same layers without covariances); each layer it closes starts a
         joint-marginal job at this estimate, one step per later frame
-        (:meth:`_advance_cov`), and the provisional builder gets the sample once those
-        jobs are done: the layer appears ``n`` frames after the frame that closed it,
-        with the covariance it would have had in that frame (up to rounding).
+        (:meth:`_advance_cov`; a frame whose update marginalises or that folds final
+        keyframes into the prior, the heaviest of the others, is skipped, at most twice
+        per job), and the provisional builder
+        gets the sample once those jobs are done: the layer appears ``n`` to ``n + 2``
+        frames after the frame that closed it, with the covariance it would have had in
+        that frame (up to rounding).
         """
         n = self.cfg.covariance_spread_frames
         shadow = self.est._shadow
@@ -798,14 +807,26 @@ class _FixedLag:
         else:
             self.est._emit(kf, pose, vel, shadow, record=False)
 
-    def _advance_cov(self, everything: bool = False) -> None:
-        """One step of every held layer's job (``everything``: all of them), then the
-        held samples whose jobs are done into the provisional builder, in order."""
+    def _marginalised(self, t_now: float) -> bool:
+        """Whether this update's latest stamp started a new block (:meth:`_block`): the
+        smoother marginalised the keys that left the lag."""
+        block = self._block(t_now)
+        new, self._last_block = block != self._last_block, block
+        return new
+
+    def _advance_cov(self, everything: bool = False, heavy: bool = False) -> None:
+        """One step of every held layer's job (``everything``: all of them; ``heavy``: a
+        frame that marginalised or folded, which a job skips, at most twice), then the held samples
+        whose jobs are done into the provisional builder, in order."""
         t0 = time.perf_counter()
         for _, _, _, jobs in self._held:
             for j in jobs:
                 if everything:
                     j.run()
+                elif not j.started:  # the frame that closed the layer: the snapshot only
+                    j.started = True
+                elif heavy and j.skipped < 2 and not j.done:
+                    j.skipped += 1
                 else:
                     j.step()
         self._cov_s += time.perf_counter() - t0

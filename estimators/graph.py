@@ -488,8 +488,10 @@ class FactorGraphConfig:
     covariance_spread_frames : int
         Fixed-lag: the frames over which a provisional layer's joint marginal is spread
         (``ConsistentMarginals.start``): the layer enters the provisional profile this
-        many frames after the frame that closed it (at the contract's 1 Hz, seconds), at
-        the estimate of that frame, and each of those frames pays about a
+        many frames after the frame that closed it, or up to two more (a frame that
+        marginalises or folds, the heaviest of the others, is skipped; at the
+        contract's 1 Hz, seconds), with
+        its covariance at the estimate of the closing frame; each step pays about a
         ``1 / covariance_spread_frames`` share (~12 ms in all on the tactical flight).
         ``0``: the whole joint marginal in the closing frame, the layer published there.
     relinearize_threshold : float
@@ -621,9 +623,9 @@ class FactorGraphConfig:
                              f"{sorted(MEASUREMENT_FACTORIES)}")
         if self.covariance_keys_per_layer < 1:
             raise ValueError("covariance_keys_per_layer must be >= 1")
-        if not 0 <= self.covariance_spread_frames <= 10:
-            raise ValueError("covariance_spread_frames must be in [0, 10] (a layer is "
-                             "published within 10 s of closing)")
+        if not 0 <= self.covariance_spread_frames <= 8:
+            raise ValueError("covariance_spread_frames must be in [0, 8] (a layer is "
+                             "published within 10 frames of closing)")
         if self.baro_factor not in ("linearised", "exact"):
             raise ValueError(f"baro_factor must be 'linearised' or 'exact', got "
                              f"{self.baro_factor!r}")
