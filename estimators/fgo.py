@@ -33,9 +33,12 @@ Winds. A keyframe's wind sample is its velocity rotated from ``t`` to the local-
 ``(1/k^2) sum_ij C_i Sigma_ij C_j^T`` over up to ``covariance_keys_per_layer`` velocity
 keys spread through the layer (``Sigma_ij`` blocks of their joint marginal, ``C_i`` the
 2x3 east/north rows of ``C_tn^T`` at key ``i``). In live mode the joint marginal is taken
-when the layer completes in a *provisional* layer builder fed at push time (so all of the
-layer's keys are still in the window when the layer is shorter than the lag), and is
-cached for the final layer builder fed as estimates leave the window. It comes from
+at the estimate of the frame that completes the layer in a *provisional* layer builder
+fed at push time (so all of the layer's keys are still in the window when the layer is
+shorter than the lag), and is cached for the final layer builder fed as estimates leave
+the window. Its work is spread over the next ``covariance_spread_frames`` frames
+(:class:`~inswind.estimators.marginals.JointJob`), and the provisional layer is published
+once it is done. It comes from
 :class:`ConsistentMarginals` (the flight so far linearised at one point: the window at the
 estimate, the past at its final estimates), not from the smoother's Bayes tree, whose
 linearisation point and marginalisation prior make the weakly observed directions look
