@@ -646,10 +646,10 @@ class _FixedLag:
               and not inc.keyframe.prelaunch):
             kf = inc.keyframe
             self._to_shadow(kf, est.atPose3(kf.x), est.atVector(kf.v))
-        folded = self._capture_folds
+        folded, marginalised = self._capture_folds, self._marginalised(t_now)
         out += self._capture(t_now)
         if self._held:  # a frame that marginalises or folds (the heavy ones) defers steps
-            self._advance_cov(heavy=self._capture_folds > folded or self._marginalised(t_now))
+            self._advance_cov(heavy=marginalised or self._capture_folds > folded)
         if inc.keyframe is not None:
             self._times[self._n_times % self._times.size] = time.perf_counter() - t0
             self._n_times += 1
@@ -789,10 +789,9 @@ class _FixedLag:
         joint-marginal job at this estimate, one step per later frame
         (:meth:`_advance_cov`; a frame whose update marginalises or that folds final
         keyframes into the prior, the heaviest of the others, is skipped, at most twice
-        per job), and the provisional builder
-        gets the sample once those jobs are done: the layer appears ``n`` to ``n + 2``
-        frames after the frame that closed it, with the covariance it would have had in
-        that frame (up to rounding).
+        per job), and the provisional builder gets the sample once those jobs are done:
+        the layer appears ``n`` to ``n + 2`` frames after the frame that closed it, with
+        the covariance it would have had in that frame (up to rounding).
         """
         n = self.cfg.covariance_spread_frames
         shadow = self.est._shadow
@@ -819,8 +818,8 @@ class _FixedLag:
 
     def _advance_cov(self, everything: bool = False, heavy: bool = False) -> None:
         """One step of every held layer's job (``everything``: all of them; ``heavy``: a
-        frame that marginalised or folded, which a job skips, at most twice), then the held samples
-        whose jobs are done into the provisional builder, in order."""
+        frame that marginalised or folded, which a job skips, at most twice), then the
+        held samples whose jobs are done into the provisional builder, in order."""
         t0 = time.perf_counter()
         for _, _, _, jobs in self._held:
             for j in jobs:
