@@ -116,7 +116,8 @@ def _run(flight, spread: int):  # type: ignore[no-untyped-def]
     est = FactorGraphEstimator(FactorGraphConfig(sensor_suite="tactical",
                                                  calibration="factory", mode="fixed_lag",
                                                  covariance_spread_frames=spread))
-    published, seen = [], {}
+    published: list = []
+    seen: dict[tuple[str, int], int] = {}
     for i, frame in enumerate(flight.frames):
         published += est.push(frame)
         snap = est.snapshot()
