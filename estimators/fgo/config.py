@@ -299,6 +299,15 @@ class LiveConfig:
         horizontal shift; gravity and the model field are evaluated at the estimate
         outside the factors. Relinearising on a position or velocity change buys nothing
         and costs a relinearisation of the whole window.
+    covariance_spread_frames : int
+        The frames over which a provisional layer's joint marginal is spread
+        (:meth:`~inswind.estimators.fgo.solver.marginals.ConsistentMarginals.start`): the
+        layer enters the provisional profile this many frames after the frame that
+        closed it, or up to two more (a frame that marginalises or folds, the heaviest of
+        the others, is skipped; at the contract's 1 Hz, seconds), with its covariance at
+        the estimate of the closing frame; each step pays about a
+        ``1 / covariance_spread_frames`` share (~12 ms in all on the tactical flight).
+        ``0``: the whole joint marginal in the closing frame, the layer published there.
     """
 
     lag_s: float = 60.0
@@ -307,6 +316,7 @@ class LiveConfig:
     relinearize_skip: int = 10
     relinearize_position_m: float = 1000.0
     relinearize_velocity_mps: float = 100.0
+    covariance_spread_frames: int = 6
 
     def __post_init__(self) -> None:
         _positive("lag_s", self.lag_s)
@@ -317,6 +327,9 @@ class LiveConfig:
             _positive(name, getattr(self, name))
         if self.relinearize_skip < 1:
             raise ValueError("relinearize_skip must be >= 1")
+        if not 0 <= self.covariance_spread_frames <= 8:
+            raise ValueError("covariance_spread_frames must be in [0, 8] (a layer is "
+                             "published within 10 frames of closing)")
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,14 @@ and at the end of the flight ``engine.finish()`` (its ``final``: the batch's who
 solution), the provisional layers flushed, then ``engine.settle(everything=True)``. The
 split between ``add`` and ``settle`` is what lets a provisional layer's covariance be
 taken while all of its keys are still in the live window.
+
+A provisional layer's covariance can be spread over the following frames: the facade
+starts it with ``engine.start_layer_cov`` when a layer closes (after ``add``, at that
+frame's estimate; ``None``: the engine does not spread, ask ``layer_cov`` now), the
+engine advances the started ones in its later ``settle`` calls (all of them in
+``finish``), and once a job is ``done`` the facade hands it back with
+``engine.release_layer_covs`` just before it feeds the layer's closing state to its
+provisional layer builder, whose ``layer_cov`` calls then return the jobs' results.
 """
 
 from __future__ import annotations
@@ -31,8 +39,8 @@ from inswind.estimators.fgo import factors as fac
 from inswind.estimators.fgo.records import GraphIncrement, Keyframe
 from inswind.models import geodesy
 
-__all__ = ["KeyframeState", "EngineUpdate", "Engine", "select_keyframes", "mean_cov",
-           "en_rows_at"]
+__all__ = ["KeyframeState", "EngineUpdate", "Engine", "PendingCov", "select_keyframes",
+           "mean_cov", "en_rows_at"]
 
 FloatArray = NDArray[np.float64]
 Diagnostics = dict[str, float | int | str | None]
@@ -56,6 +64,15 @@ class EngineUpdate:
     final: list[KeyframeState] = field(default_factory=list)
 
 
+class PendingCov(Protocol):
+    """A layer covariance started by :meth:`Engine.start_layer_cov`, done over frames."""
+
+    @property
+    def done(self) -> bool:
+        """Whether its result is ready (or it failed: ``layer_cov`` then gives None)."""
+        ...
+
+
 class Engine(Protocol):
     """A factor-graph solver fed by :class:`~inswind.estimators.fgo.builder.GraphBuilder`."""
 
@@ -75,6 +92,17 @@ class Engine(Protocol):
     def layer_cov(self, t0_ns: int, t1_ns: int) -> FloatArray | None:
         """2x2 east/north covariance (m^2/s^2) of the mean wind of the keyframes in
         ``[t0_ns, t1_ns]``; None when the engine cannot give one."""
+        ...
+
+    def start_layer_cov(self, t0_ns: int, t1_ns: int) -> PendingCov | None:
+        """Start that layer's covariance at the current estimate, to be done over the
+        next frames' ``settle`` calls; None when the engine does not spread it (or
+        cannot give one: ``layer_cov`` says which)."""
+        ...
+
+    def release_layer_covs(self, jobs: list[PendingCov]) -> None:
+        """The results of these done jobs (in their order) are what ``layer_cov``
+        returns for their layers next."""
         ...
 
     def layer_flagged(self, t0_ns: int, t1_ns: int) -> bool:

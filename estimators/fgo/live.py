@@ -14,7 +14,11 @@ estimate, the past at its final estimates), not from the smoother's Bayes tree, 
 linearisation point and marginalisation prior make the weakly observed directions look
 observed (docs/decisions/0004-consistent-live-marginals.md). The same joint gives the
 flight constants' marginal, which the live consistency guard
-(:class:`~inswind.estimators.fgo.guard.LiveGuard`) tests.
+(:class:`~inswind.estimators.fgo.guard.LiveGuard`) tests. A provisional layer's joint
+marginal is taken at the estimate of the frame that closes it and its work is spread
+over the next ``live.covariance_spread_frames`` frames
+(:class:`~inswind.estimators.fgo.solver.marginals.JointJob`,
+:meth:`FixedLagEngine.start_layer_cov`): the facade publishes the layer once it is done.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from inswind.estimators.fgo.config import FactorGraphConfig
 from inswind.estimators.fgo.engine import (
     EngineUpdate,
     KeyframeState,
+    PendingCov,
     en_rows_at,
     mean_cov,
     select_keyframes,
@@ -42,7 +47,7 @@ from inswind.estimators.fgo.engine import (
 from inswind.estimators.fgo.guard import LiveGuard
 from inswind.estimators.fgo.keys import FIELD_ERROR_KEY
 from inswind.estimators.fgo.records import GraphIncrement, Keyframe, MeasurementRecord
-from inswind.estimators.fgo.solver.marginals import ConsistentMarginals
+from inswind.estimators.fgo.solver.marginals import ConsistentMarginals, JointJob
 
 __all__ = ["FixedLagEngine", "copy_value"]
 
@@ -53,6 +58,52 @@ FloatArray = NDArray[np.float64]
 class _WindowEntry:
     kf: Keyframe
     records: list[MeasurementRecord]
+
+
+class LayerCovJob:
+    """A layer's joint marginal (:class:`~inswind.estimators.fgo.solver.marginals.JointJob`)
+    with what its mean covariance and the live guard's test take from the estimate it was
+    started at (the keys' east/north rows; the constants' values, blocks and field, the
+    time); a :class:`~inswind.estimators.fgo.engine.PendingCov`."""
+
+    def __init__(self, t0_ns: int, t1_ns: int, job: JointJob, rows: list[FloatArray],
+                 guard: tuple[float, FloatArray, list[slice], Any] | None) -> None:
+        self.t0_ns, self.t1_ns = t0_ns, t1_ns
+        self.job, self.rows, self.guard = job, rows, guard
+        self.failed = False
+        self.started = False  # past the frame that closed the layer
+        self.skipped = 0  # heavy frames passed without a step (FixedLagEngine._advance_cov)
+
+    @property
+    def done(self) -> bool:
+        return self.failed or self.job.done
+
+    def step(self) -> None:
+        if not self.done:
+            try:
+                self.job.step()
+            except (RuntimeError, IndexError, ValueError):
+                self.failed = True
+
+    def run(self) -> None:
+        while not self.done:
+            self.step()
+
+    def result(self, guard: LiveGuard | None) -> FloatArray | None:
+        """The layer's mean covariance (``None`` if the marginal failed), through the
+        guard's test when it has one (:meth:`LiveGuard.check`)."""
+        joint = self.job.result
+        if self.failed or joint is None:
+            return None
+        rows = self.rows
+        P = mean_cov(joint, rows)
+        nv = 3 * len(rows)
+        if guard is not None and self.guard is not None and joint.shape[0] > nv:
+            t_s, g_hat, blocks, field = self.guard
+            C_wg = sum(r @ joint[3 * i:3 * i + 3, nv:] for i, r in enumerate(rows)) / len(rows)
+            P = guard.check(self.t0_ns, self.t1_ns, t_s, g_hat, joint[nv:, nv:],
+                            np.asarray(C_wg), P, blocks, field)
+        return P
 
 
 class FixedLagEngine:
@@ -89,6 +140,14 @@ class FixedLagEngine:
         # the layer covariances (only for a smoother that publishes its layers)
         self.cov = ConsistentMarginals(self.b.global_keys()) if publish else None
         self._cov_s = 0.0
+        # provisional layers' joint marginals spread over frames (start_layer_cov), in
+        # the order they were started; their results once released, by layer
+        self._jobs: list[LayerCovJob] = []
+        self._ready: dict[tuple[int, int], FloatArray | None] = {}
+        self._capture_folds = 0  # _capture calls that folded final keyframes
+        self._folds_at_add = 0
+        self._last_block = -math.inf
+        self._marginalising = False  # this frame's update started a new block
         gcfg = self.cfg.layer.live_guard
         self.guard = (LiveGuard(gcfg) if gcfg.enabled and self.cov is not None
                       and self.b.global_keys() else None)
@@ -155,6 +214,8 @@ class FixedLagEngine:
         while self.buffer and self.buffer[0][0] < t_now - keep_s:
             self.buffer.popleft()
         self._t_now = t_now
+        self._marginalising = self._marginalised(t_now)
+        self._folds_at_add = self._capture_folds
         out = EngineUpdate()
         if inc.keyframe is not None:
             kf = inc.keyframe
@@ -182,7 +243,11 @@ class FixedLagEngine:
             return EngineUpdate()
         if everything:
             return EngineUpdate(final=self._capture(0.0, everything=True))
-        return EngineUpdate(final=self._capture(self._t_now))
+        final = self._capture(self._t_now)
+        if self._jobs:  # a frame that marginalises or folds (the heavy ones) defers steps
+            self._advance_cov(heavy=self._marginalising
+                              or self._capture_folds > self._folds_at_add)
+        return EngineUpdate(final=final)
 
     def _block(self, t_s: float) -> float:
         """The smoother's timestamp of a key at ``t_s``: rounded down to its block.
@@ -230,6 +295,7 @@ class FixedLagEngine:
             if self.publish and launch is not None and kf.t_ns >= launch:
                 out.append(KeyframeState(kf, est.atPose3(kf.x), est.atVector(kf.v)))
         if final and self.cov is not None:
+            self._capture_folds += 1
             t0 = time.perf_counter()
             try:
                 self.cov.finalise(final, est)
@@ -242,7 +308,8 @@ class FixedLagEngine:
 
     def finish(self) -> EngineUpdate:
         """The pre-launch priors still pending go in (a flight that never launched); the
-        window's keyframes stay for :meth:`settle`."""
+        layer covariances still spread are done; the window's keyframes stay for
+        :meth:`settle`."""
         inc = self.b.flush_pending()
         if inc.factors.size() > 0:
             try:
@@ -250,6 +317,7 @@ class FixedLagEngine:
             except (RuntimeError, IndexError, ValueError) as exc:
                 self._fallback(inc, exc)
             self.estimate = self.smoother.calculateEstimate()
+        self._advance_cov(everything=True)
         return EngineUpdate()
 
     def collect_finals(self) -> gtsam.Values:
@@ -267,8 +335,48 @@ class FixedLagEngine:
 
     # -- covariance --------------------------------------------------------------------------
     def layer_cov(self, t0_ns: int, t1_ns: int) -> FloatArray | None:
+        """The layer ``[t0_ns, t1_ns]``'s mean covariance: a released spread job's result
+        (:meth:`release_layer_covs`) if there is one, else the joint marginal at the
+        current estimate, now."""
+        if (t0_ns, t1_ns) in self._ready:
+            return self._ready.pop((t0_ns, t1_ns))
+        job = self._cov_job(t0_ns, t1_ns, 1)
+        if job is None:
+            return None
+        t0 = time.perf_counter()
+        job.run()
+        self._cov_s += time.perf_counter() - t0
+        return job.result(self.guard)
+
+    def start_layer_cov(self, t0_ns: int, t1_ns: int) -> PendingCov | None:
+        """The layer's joint marginal at the current estimate, to be done in
+        ``live.covariance_spread_frames`` steps, one per later frame (:meth:`settle`; a
+        frame whose update marginalises or that folds final keyframes into the prior,
+        the heaviest of the others, is skipped, at most twice per job): done ``n`` to
+        ``n + 2`` frames after the frame that closed the layer, with the covariance it
+        would have had in that frame (up to rounding). None with ``n = 0`` or when the
+        layer has no keys left to take it from."""
+        n = self.cfg.live.covariance_spread_frames
+        if n <= 0:
+            return None
+        job = self._cov_job(t0_ns, t1_ns, n)
+        if job is not None:
+            self._jobs.append(job)
+        return job
+
+    def release_layer_covs(self, jobs: list[PendingCov]) -> None:
+        """Done jobs' results for :meth:`layer_cov`, the guard's tests in their order."""
+        self._ready.clear()
+        for j in jobs:
+            assert isinstance(j, LayerCovJob) and j.done
+            self._jobs.remove(j)
+            self._ready[(j.t0_ns, j.t1_ns)] = j.result(self.guard)
+
+    def _cov_job(self, t0_ns: int, t1_ns: int, steps: int) -> LayerCovJob | None:
+        """The joint marginal of the layer's velocity keys (and, with the guard, the flight
+        constants) at the current estimate, to be done in ``steps`` steps."""
         est = self.estimate
-        if est is None:
+        if est is None or self.cov is None:
             return None
         kfs = [e.kf for e in self.window if t0_ns <= e.kf.t_ns <= t1_ns and est.exists(e.kf.v)]
         if not kfs:
@@ -276,25 +384,18 @@ class FixedLagEngine:
         sel = select_keyframes(kfs, self.cfg.graph.covariance_keys_per_layer)
         gkeys = ([k for k in self.b.global_keys() if est.exists(k)]
                  if self.guard is not None else [])
-        if self.cov is None:
-            return None
         try:
-            t0 = time.perf_counter()
-            joint = self.cov.joint([kf.v for kf in sel] + gkeys, est)
-            self._cov_s += time.perf_counter() - t0
+            job = self.cov.start([kf.v for kf in sel] + gkeys, est, steps)
         except (RuntimeError, IndexError, ValueError):
             return None
         origin = self.b.origin
         assert origin is not None
         rows = [en_rows_at(origin, np.asarray(est.atPose3(kf.x).translation()))[0]
                 for kf in sel]
-        P = mean_cov(joint, rows)
-        if self.guard is not None and gkeys and self.window and joint.shape[0] > 3 * len(sel):
-            nv = 3 * len(sel)
-            C_wg = sum(r @ joint[3 * i:3 * i + 3, nv:] for i, r in enumerate(rows)) / len(rows)
+        guard = None
+        if self.guard is not None and gkeys and self.window:
             vals = [np.atleast_1d(est.atVector(k)) for k in gkeys]
             ends = np.cumsum([0] + [v.size for v in vals])
-            g_hat = np.concatenate(vals)
             blocks = [slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:], strict=True)]
             field = None
             if FIELD_ERROR_KEY in gkeys:
@@ -303,10 +404,31 @@ class FixedLagEngine:
                        if self.b.field is not None and est.exists(kf_last.x) else None)
                 field = (blocks[gkeys.index(FIELD_ERROR_KEY)],
                          None if b_t is None else np.asarray(b_t))
-            P = self.guard.check(t0_ns, t1_ns, self.window[-1].kf.t_s, g_hat,
-                                 joint[nv:, nv:], np.asarray(C_wg), P, blocks, field)
+            guard = (self.window[-1].kf.t_s, np.concatenate(vals), blocks, field)
+        return LayerCovJob(t0_ns, t1_ns, job, rows, guard)
 
-        return P
+    def _marginalised(self, t_now: float) -> bool:
+        """Whether this update's latest stamp started a new block (:meth:`_block`): the
+        smoother marginalised the keys that left the lag."""
+        block = self._block(t_now)
+        new, self._last_block = block != self._last_block, block
+        return new
+
+    def _advance_cov(self, everything: bool = False, heavy: bool = False) -> None:
+        """One step of every started job (``everything``: all of them; ``heavy``: a frame
+        that marginalised or folded, which a job skips, at most twice); a job started in
+        this frame (the frame that closed its layer) only keeps its snapshot."""
+        t0 = time.perf_counter()
+        for j in self._jobs:
+            if everything:
+                j.run()
+            elif not j.started:
+                j.started = True
+            elif heavy and j.skipped < 2 and not j.done:
+                j.skipped += 1
+            else:
+                j.step()
+        self._cov_s += time.perf_counter() - t0
 
     # -- fallback ----------------------------------------------------------------------------
     def _fallback(self, inc: GraphIncrement, exc: BaseException) -> None:
