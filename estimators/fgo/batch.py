@@ -26,6 +26,7 @@ from inswind.estimators.fgo.config import FactorGraphConfig
 from inswind.estimators.fgo.engine import (
     EngineUpdate,
     KeyframeState,
+    PendingCov,
     en_rows_at,
     mean_cov,
     select_keyframes,
@@ -90,6 +91,13 @@ class BatchEngine:
 
     def layer_flagged(self, t0_ns: int, t1_ns: int) -> bool:
         return False
+
+    def start_layer_cov(self, t0_ns: int, t1_ns: int) -> PendingCov | None:
+        """The batch's layer covariances come from its solution: none is spread."""
+        return None
+
+    def release_layer_covs(self, jobs: list[PendingCov]) -> None:
+        return None
 
     # -- solve -------------------------------------------------------------------------------
     def finish(self) -> EngineUpdate:

@@ -21,10 +21,15 @@ Winds. A keyframe's wind sample is its velocity rotated from ``t`` to the local-
 ``(1/k^2) sum_ij C_i Sigma_ij C_j^T`` over up to ``graph.covariance_keys_per_layer`` velocity
 keys spread through the layer (``Sigma_ij`` blocks of their joint marginal, ``C_i`` the
 2x3 east/north rows of ``C_tn^T`` at key ``i``). In live mode the joint marginal is taken
-when the layer completes in the *provisional* layer builder (so all of the layer's keys
-are still in the window when the layer is shorter than the lag), and is cached for the
-final layer builder fed as estimates leave the window; a final layer without a cached
-covariance asks the engine again. The live consistency guard
+at the estimate of the frame that completes the layer (so all of the layer's keys are
+still in the window when the layer is shorter than the lag), and is cached for the final
+layer builder fed as estimates leave the window; a final layer without a cached
+covariance asks the engine again. Its work is spread over the next
+``live.covariance_spread_frames`` frames: a *probe* layer builder (the same layers, no
+covariance) tells which keyframe closes a layer, the engine starts the layer's joint
+marginal then (:meth:`~inswind.estimators.fgo.engine.Engine.start_layer_cov`), and the
+keyframe's state waits, in order, until it is done before it enters the *provisional*
+layer builder, which publishes the layer. The live consistency guard
 (:class:`~inswind.estimators.fgo.guard.LiveGuard`, ``LayerConfig.live_guard``,
 docs/live-smoother.md) flags a layer whose flight constants moved more than the
 information gained allows, and every later one, ``unusable`` and inflates its covariance.
@@ -46,9 +51,10 @@ Known limitations
   25 minutes) whose origin is not identified: the simulator's truth satisfies the t-frame
   navigation equation to 4e-6 m/s^2, the preintegrated rotation matches the increments to
   0.5 urad per interval.
-* The live layer covariance is taken when the layer completes (no later data), so it is
-  at least the smoothed one; a layer longer than the lag uses only its keys still in the
-  window.
+* The live layer covariance is taken at the estimate of the frame that completes the
+  layer (no later data), so it is at least the smoothed one; the provisional layer
+  appears ``live.covariance_spread_frames`` to two more frames later; a layer longer
+  than the lag uses only its keys still in the window.
 
 Nothing here reads truth.
 """
@@ -56,6 +62,7 @@ Nothing here reads truth.
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass
 
 import gtsam
@@ -67,7 +74,7 @@ from inswind.estimators.base import FlightProfile, LayerWind
 from inswind.estimators.fgo.batch import BatchEngine
 from inswind.estimators.fgo.builder import GraphBuilder
 from inswind.estimators.fgo.config import FactorGraphConfig
-from inswind.estimators.fgo.engine import Engine, KeyframeState, en_rows_at
+from inswind.estimators.fgo.engine import Engine, KeyframeState, PendingCov, en_rows_at
 from inswind.estimators.fgo.live import FixedLagEngine
 from inswind.estimators.fgo.records import Keyframe
 from inswind.estimators.layers import LayerBuilder
@@ -121,6 +128,11 @@ class FactorGraphEstimator:
         # the layer builders: final layers, and (live) the provisional ones
         self._final: LayerBuilder | None = None
         self._shadow: LayerBuilder | None = None
+        # live, live.covariance_spread_frames > 0: the probe builder (the provisional
+        # layers without covariances), and the provisional states waiting for the
+        # covariance jobs of the layers they close
+        self._probe: LayerBuilder | None = None
+        self._held: deque[tuple[KeyframeState, list[PendingCov]]] = deque()
         self._finished: FlightProfile | None = None
         self._last_t_ns = 0
         self._cov_cache: dict[tuple[int, int], FloatArray] = {}
@@ -160,15 +172,20 @@ class FactorGraphEstimator:
             if self.cfg.mode == "fixed_lag":
                 self._shadow = LayerBuilder(self.name, self.cfg.layer, z_launch,
                                             self._shadow_cov, flag)
+                if self.cfg.live.covariance_spread_frames > 0:
+                    self._probe = LayerBuilder(self.name, self.cfg.layer, z_launch)
         upd = self._engine.add(inc)
-        self._add_states(upd.provisional, self._shadow, record=False)
-        return self._add_states(self._engine.settle().final, self._final, record=True)
+        self._to_shadow(upd.provisional)
+        out = self._add_states(self._engine.settle().final, self._final, record=True)
+        self._release_held()
+        return out
 
     def finish(self) -> FlightProfile:
         if self._finished is None:
             t0 = time.perf_counter()
             upd = self._engine.finish()
             t1 = time.perf_counter()
+            self._release_held()
             if self._shadow is not None:
                 self._shadow.flush()
             final = upd.final + self._engine.settle(everything=True).final
@@ -197,6 +214,31 @@ class FactorGraphEstimator:
         for s in states:
             out += self._emit(s.kf, s.pose, s.vel, builder, record)
         return out
+
+    def _to_shadow(self, states: list[KeyframeState]) -> None:
+        """Provisional states into the provisional layer builder; with a probe builder
+        (``live.covariance_spread_frames > 0``) each layer a state closes there starts
+        its covariance job in the engine, and the state waits (:meth:`_release_held`)."""
+        for s in states:
+            if self._probe is None:
+                self._emit(s.kf, s.pose, s.vel, self._shadow, record=False)
+                continue
+            closed = self._emit(s.kf, s.pose, s.vel, self._probe, record=False)
+            jobs = [j for j in (self._engine.start_layer_cov(lw.t_start_ns, lw.t_end_ns)
+                                for lw in closed) if j is not None]
+            if jobs or self._held:
+                self._held.append((s, jobs))
+            else:
+                self._emit(s.kf, s.pose, s.vel, self._shadow, record=False)
+
+    def _release_held(self) -> None:
+        """The held provisional states whose layers' covariance jobs are done into the
+        provisional layer builder, in order (their results released to the engine's
+        ``layer_cov`` first)."""
+        while self._held and all(j.done for j in self._held[0][1]):
+            s, jobs = self._held.popleft()
+            self._engine.release_layer_covs(jobs)
+            self._emit(s.kf, s.pose, s.vel, self._shadow, record=False)
 
     def _emit(self, kf: Keyframe, pose: gtsam.Pose3, vel: FloatArray,
               builder: LayerBuilder | None, record: bool) -> list[LayerWind]:
