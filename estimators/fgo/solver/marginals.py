@@ -61,7 +61,8 @@ class QrMarginals:
     (:func:`keyframe_dissection_ordering`; GTSAM's ``Marginals`` uses Cholesky, which
     fails on the INS's nearly unobservable horizontal position). :meth:`joint` takes
     the keys' joint marginal from the Bayes tree (``GaussianBayesTree.joint``, its
-    shortcuts eliminated by QR too) and inverts its information. Measured on the
+    shortcuts eliminated by QR too) and inverts it from its triangular factor
+    (:func:`covariance_from_factor`). Measured on the
     paper-part hour, 71 layer covariances: 0.23 s instead of 0.60 s with an ``ISAM2``
     holding the same factors (its own ordering, a deeper tree), equal to 1.2e-7 of each
     matrix's largest entry.
@@ -82,10 +83,7 @@ class QrMarginals:
         for k in keys:
             o.push_back(int(k))
         A, _ = self._tree.joint([int(k) for k in keys], gtsam.EliminateQR).jacobian(o)
-        try:
-            return np.asarray(np.linalg.inv(A.T @ A))
-        except np.linalg.LinAlgError as exc:
-            raise RuntimeError(f"joint marginal information is singular: {exc}") from exc
+        return covariance_from_factor(A)
 
 
 class ConsistentMarginals:
