@@ -136,7 +136,8 @@ def trajectory_air_floor(traj: Trajectory, *, thickness_m: float = 300.0
 
     Returns ``t_start_ns``, ``t_end_ns`` (ns from power-on), ``t_mid_s`` (s after release),
     ``duration_s``, ``ascent_mps`` (climb of the true height over the layer's span over its
-    duration), ``d_uv`` (M, 2) sonde minus air and its
+    duration), ``layer_mean_sonde_uv`` (M, 2) the layer mean of the true sonde velocity
+    (east, north), ``d_uv`` (M, 2) sonde minus air and its
     parts ``d_balloon_uv`` balloon minus air (line offset and drag lag) and ``d_swing_uv``
     sonde minus balloon (the swing left in the mean), m/s.
     """

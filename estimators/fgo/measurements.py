@@ -169,6 +169,8 @@ def mean_magnetometer(frame: TelemetryFrame) -> tuple[FloatArray, FloatArray, in
 
 
 def estimates_field_error(cfg: FactorGraphConfig) -> bool:
+    """Whether the graph carries the model-field error variable (``graph.
+    estimate_field_error`` with the magnetometer among ``measurements``)."""
     return cfg.graph.estimate_field_error and "mag" in cfg.measurements
 
 
@@ -191,6 +193,9 @@ def field_error_magnitude_only(cfg: FactorGraphConfig, noise: SensorNoise) -> bo
 
 
 def estimates_mag_axis_error(cfg: FactorGraphConfig) -> bool:
+    """Whether the graph carries the magnetometer's body-fixed axis-error variable ``S``
+    (``graph.estimate_mag_axis_error``, the magnetometer among ``measurements``, and a
+    calibration other than ``ground_calibrated``, which leaves no axis errors)."""
     return (cfg.graph.estimate_mag_axis_error and cfg.calibration != "ground_calibrated"
             and "mag" in cfg.measurements)
 
