@@ -1,5 +1,5 @@
 """Every script in benchmarks/ imports against the current package (the docs quote their
-commands; an import that no longer resolves would only show when someone runs one) and
+commands; an import that does not resolve would otherwise show only when someone runs one) and
 has a command-line entry point."""
 
 from __future__ import annotations
