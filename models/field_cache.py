@@ -52,10 +52,11 @@ class FieldCache:
 
     Accuracy: the main field is smooth on these scales (WMM's shortest wavelength, degree
     12, is ~3000 km; for a dipole the second derivative is ``~12 B / r^2`` radially, so
-    ``12 B dz^2 / (8 r^2)`` ~ 0.2 nT at 5 km); the test asserts < 0.1 nT against direct
-    evaluation over +-150 km and 0-35 km. The interpolant is continuous: a
-    nearest-node cache would jump at cell boundaries, and an error that changes along
-    the path tilts the attitude the magnetometer factor infers (docs/fgo-error-model.md).
+    ``12 B dz^2 / (8 r^2)`` ~ 0.05 nT at 5 km with ``B`` = 50 uT, 0.2 nT at 10 km); the
+    test asserts < 0.1 nT against direct evaluation over +-150 km and 0-35 km. The
+    interpolant is continuous: a nearest-node cache would jump at cell boundaries, and an
+    error that changes along the path tilts the attitude the magnetometer factor infers
+    (docs/fgo-error-model.md).
 
     Beyond ``lattice_m`` (1000 km, far outside any real sounding) from the launch site
     in any tangent coordinate the field is evaluated directly, one WMM call per request
@@ -142,7 +143,7 @@ class FieldCache:
 def field_gradient(field: FieldCache, p_t: FloatArray, step_m: float = 5000.0) -> FloatArray:
     """``d b_t / d p_t`` (3 x 3, T/m) of the model field at ``p_t``: central differences
     over ``+-step_m`` along each ``t`` axis (one lattice cell of :class:`FieldCache`, over
-    which its interpolant is linear per cell; the main field's curvature is ~0.2 nT over
+    which its interpolant is linear per cell; the main field's curvature is ~0.05 nT over
     5 km). It holds both the rotation of the local level with position (``|b| / R``, ~8
     nT/km) and the field's own spatial gradient (a few nT/km)."""
     p = np.asarray(p_t, dtype=float)

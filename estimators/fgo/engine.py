@@ -116,7 +116,8 @@ class Engine(Protocol):
 
 def en_rows_at(origin: fac.TangentOrigin, p_t: FloatArray
                ) -> tuple[FloatArray, float, float, float]:
-    """East and north rows (2x3) of ``C_tn^T`` at ``p_t`` and its geodetic position."""
+    """East and north rows (2x3) of ``C_tn^T`` at ``p_t`` (m, ``t``) and its geodetic
+    position ``(lat_rad, lon_rad, h_m)``."""
     lat, lon, h = origin.geodetic(p_t)
     return geodesy.en_rows(origin.C_et, lat, lon), lat, lon, h
 
@@ -130,7 +131,9 @@ def select_keyframes(kfs: list[Keyframe], k_max: int) -> list[Keyframe]:
 
 
 def mean_cov(joint: FloatArray, rows: list[FloatArray]) -> FloatArray:
-    """``(1/k^2) sum_ij C_i Sigma_ij C_j^T`` from a (3k, 3k) joint velocity covariance."""
+    """``(1/k^2) sum_ij C_i Sigma_ij C_j^T``: the 2x2 east/north covariance (m^2/s^2) of
+    the mean of ``k`` velocities from their (3k, 3k) joint covariance in ``t``, with
+    ``C_i = rows[i]`` the east and north rows (:func:`en_rows_at`) at keyframe ``i``."""
     k = len(rows)
     P = np.zeros((2, 2))
     for i in range(k):
