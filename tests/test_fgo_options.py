@@ -118,7 +118,7 @@ def test_adaptive_noise_off_keeps_the_nominal_sigma(frames) -> None:  # type: ig
     for b in (on, off):
         for _ in range(40):
             b.observe_residual("baro", np.array([3.0]))  # 3 sigma, every time
-    # the MAD scale of |r| = 3: 1.4826 * 3, clipped to the upper bound 5
+    # the MAD scale of |r| = 3: 1.4826 * 3 = 4.45, inside the bounds (1, 5)
     assert on.scale("baro") == pytest.approx(1.4826 * 3.0)
     assert off.scale("baro") == 1.0
 
