@@ -306,7 +306,8 @@ class LiveConfig:
         closed it, or up to two more (a frame that marginalises or folds, the heaviest of
         the others, is skipped; at the contract's 1 Hz, seconds), with its covariance at
         the estimate of the closing frame; each step pays about a
-        ``1 / covariance_spread_frames`` share (~12 ms in all on the tactical flight).
+        ``1 / covariance_spread_frames`` share (~15 ms in all on the tactical flight:
+        docs/live-smoother.md).
         ``0``: the whole joint marginal in the closing frame, the layer published there.
     """
 

@@ -30,7 +30,7 @@ def covariance_from_factor(A: FloatArray) -> FloatArray:
     QR, LAPACK ``dgeqrf``, and the triangular inverse ``dtrtri``), not by inverting
     ``A^T A``: forming ``A^T A`` squares
     the condition number. A layer's marginal factor on the flight constants (tesla) and the
-    velocities (m/s) has ``cond(A)`` of ~1e10, so ``A^T A`` (~1e20) is beyond double
+    velocities (m/s) has ``cond(A)`` of ~5e9, so ``A^T A`` (~1e19) is beyond double
     precision; from ``R`` the covariance keeps ~1e-9 of the largest entry (against a dense
     Householder QR of the whole window: tests/test_marginals_fast.py).
     """
