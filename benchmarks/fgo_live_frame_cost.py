@@ -31,12 +31,14 @@ from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, appl
 from inswind.estimators.fgo.solver import marginals
 
 _T: dict[str, list[float]] = {"step_ms": [], "lin_ms": [], "elim_ms": []}
-_ERR: dict[str, list[float]] = {"vs_dense": []}
+_ERR: dict[str, list[float]] = {"vs_dense": [], "normal_vs_dense": []}
 _FRAME = {"steps": 0}
 
 
-def _dense(job: marginals.JointJob) -> np.ndarray:
-    """The keys' covariance from a dense QR of the job's whole linear system."""
+def _dense(job: marginals.JointJob) -> tuple[np.ndarray, np.ndarray]:
+    """The keys' covariance from a dense QR of the job's whole linear system, and the
+    same from that factor's normal equations, ``inv(R_k^T R_k)`` (what squaring the
+    factor's condition number costs)."""
     keys = job.keys
     ks: set[int] = set()
     for i in range(job.linear.size()):
@@ -50,8 +52,9 @@ def _dense(job: marginals.JointJob) -> np.ndarray:
     assert job.result is not None
     n, nk = A.shape[1], job.result.shape[0]
     R = sla.qr(A, mode="r")[0][:n]
-    Ri = sla.lapack.dtrtri(R[n - nk:, n - nk:], lower=0)[0]
-    return np.asarray(Ri @ Ri.T)
+    Rk = R[n - nk:, n - nk:]
+    Ri = sla.lapack.dtrtri(Rk, lower=0)[0]
+    return np.asarray(Ri @ Ri.T), np.asarray(np.linalg.inv(Rk.T @ Rk))
 
 
 def _instrument(check: bool) -> None:
@@ -73,9 +76,10 @@ def _instrument(check: bool) -> None:
         _T["step_ms"].append((time.perf_counter() - t0) * 1e3)
         _FRAME["steps"] += 1
         if done and check and self.result is not None:
-            ref = _dense(self)
-            _ERR["vs_dense"].append(float(np.abs(self.result - ref).max())
-                                    / float(np.abs(ref).max()))
+            ref, normal = _dense(self)
+            scale = float(np.abs(ref).max())
+            _ERR["vs_dense"].append(float(np.abs(self.result - ref).max()) / scale)
+            _ERR["normal_vs_dense"].append(float(np.abs(normal - ref).max()) / scale)
         return done
 
     marginals.JointJob.step = timed_step  # type: ignore[method-assign]
@@ -139,8 +143,10 @@ def main() -> None:
           f"{np.median(_T['step_ms']):.2f} ms, max {max(_T['step_ms']):.2f} ms")
     if a.check:
         e = np.array(_ERR["vs_dense"])
+        en = np.array(_ERR["normal_vs_dense"])
         print(f"  vs a dense QR of the whole window: max {e.max():.2e}, median "
-              f"{np.median(e):.2e} of the largest entry")
+              f"{np.median(e):.2e} of the largest entry; the normal equations of its "
+              f"factor, inv(R_k^T R_k): max {en.max():.2e}, median {np.median(en):.2e}")
 
 
 if __name__ == "__main__":
