@@ -16,21 +16,37 @@ for more than one seed, ``±`` the standard deviation over seeds of the per-seed
 figure for the layer mean of the *true* sonde velocity over the radar + INS layers' time
 spans: what an estimator that got the sonde's velocity exactly would score against the
 air (:func:`inswind.scenarios.evaluation.bounds.air_floor_uv`).
+
+``--mode batch`` runs the two ``fgo`` rows as the whole-flight smoothing instead of the
+live fixed-lag smoother. ``--bound`` adds, per bin, for the two ``fgo`` rows the RMS
+per-component layer error against the RMS over the same layers of inswind's bound on that
+flight's own trajectory (:func:`inswind.scenarios.bound_run.run_scenario_bound`, aiding
+``baro,mag,tracking`` for the angles and ``baro,mag,radar`` with range; filter covariance
+for the live smoother, smoother covariance for the batch; the component sigma at the
+layer's mid-time), their ratio, and the air floor with the bound (``sqrt(bound^2 +
+floor^2)``, the floor per component of each layer); not with ``--gap`` (the bound has no
+tracking gaps).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 
 import msgspec
 import numpy as np
 
 from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
 from inswind.estimators.registry import make_estimators
+from inswind.scenarios.bound_run import run_scenario_bound
 from inswind.scenarios.evaluation.bounds import air_floor_uv
 from inswind.scenarios.simulate import simulate_scenario
 
 BINS = ((30.0, 90.0), (15.0, 30.0), (5.0, 15.0), (0.0, 5.0))
+#: the bound's aiding for each ``fgo`` row
+BOUND_AIDING = {"theodolite+INS": "baro,mag,tracking", "radar+INS": "baro,mag,radar"}
+#: estimator -> bin -> list of (error_u^2 + error_v^2) / 2, bound^2, floor^2 per layer
+BoundRows = dict[str, dict[int, list[tuple[float, float, float]]]]
 
 
 def _layers(est, frames):  # type: ignore[no-untyped-def]
@@ -48,14 +64,44 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=1200.0)
     ap.add_argument("--gap", default="", help="START:END (s after release) without tracking")
     ap.add_argument("--markdown", action="store_true", help="print a markdown table")
+    ap.add_argument("--mode", choices=("fixed_lag", "batch"), default="fixed_lag",
+                    help="the fgo rows' mode (default fixed_lag, the live smoother)")
+    ap.add_argument("--bound", action="store_true",
+                    help="also the fgo rows' RMS component error against inswind's bound")
     a = ap.parse_args()
+    if a.bound and a.gap:
+        ap.error("--bound cannot be combined with --gap (the bound has no tracking gaps)")
     seeds = [int(x) for x in a.seeds.split(",") if x.strip()] or [a.seed]
     # estimator -> bin -> seed -> layer errors
     rows: dict[str, dict[int, dict[int, list[float]]]] = {}
+    brows: BoundRows = {}
     for seed in seeds:
         for scen in ("weak_wind", "table2_30mps_090"):
-            _flight(a, scen, seed, rows)
+            _flight(a, scen, seed, rows, brows)
     print(table(rows, seeds, a.markdown))
+    if a.bound:
+        print()
+        print(bound_table(brows, "filter" if a.mode == "fixed_lag" else "smoother"))
+
+
+def bound_table(brows: BoundRows, kind: str) -> str:
+    """Markdown: per bin RMS component error / RMS component bound (ratio) and the bound
+    with the air floor (ratio), with the layer count."""
+    def cell(v: list[tuple[float, float, float]]) -> str:
+        if not v:
+            return "-"
+        a = np.asarray(v)
+        err, bnd, flo = (float(np.sqrt(a[:, k].mean())) for k in range(3))
+        bf = float(np.hypot(bnd, flo))
+        return (f"{err:.2f} / {bnd:.2f} ({err / bnd:.2f}); with floor {bf:.2f} "
+                f"({err / bf:.2f}) [{len(v)}]")
+
+    head = [f"el {lo:.0f}-{hi:.0f} deg" for lo, hi in BINS]
+    out = [f"| RMS comp. error / {kind} bound (ratio); bound with air floor (ratio) "
+           f"| {' | '.join(head)} |", "|---|" + "---|" * len(BINS)]
+    out += [f"| {n} | " + " | ".join(cell(brows[n].get(k, [])) for k in range(len(BINS)))
+            + " |" for n in brows]
+    return "\n".join(out)
 
 
 def table(rows: dict[str, dict[int, dict[int, list[float]]]], seeds: list[int],
@@ -84,10 +130,22 @@ def table(rows: dict[str, dict[int, dict[int, list[float]]]], seeds: list[int],
 
 
 def _flight(a: argparse.Namespace, scen: str, seed: int,
-            rows: dict[str, dict[int, dict[int, list[float]]]]) -> None:
-    """One flight's layers, binned by elevation, into ``rows``."""
+            rows: dict[str, dict[int, dict[int, list[float]]]],
+            brows: BoundRows) -> None:
+    """One flight's layers, binned by elevation, into ``rows`` (and with ``a.bound`` the
+    fgo rows' squared component errors, bounds and floors into ``brows``)."""
     fl = simulate_scenario(scen, seed, duration_s=a.duration, sensor_preset=a.preset,
-                           tracking=True, radar=True)
+                           tracking=True, radar=True, keep_trajectory=a.bound)
+    bounds = {}
+    if a.bound:
+        kind = 1 if a.mode == "batch" else 0
+        for name, aiding in BOUND_AIDING.items():
+            br = run_scenario_bound(a.preset, "none", aiding, scenario=scen, seed=seed,
+                                    duration_s=a.duration, trajectory=fl.trajectory)
+            en = (br.filter_en, br.smoother_en)[kind]
+            bounds[name] = (br.t_after_launch_s, np.sqrt(0.5 * (en[:, 0] ** 2
+                                                                + en[:, 1] ** 2)))
+        fl.trajectory = None
     launch = int(fl.metadata["launch_t_ns"])
     frames = fl.frames
     if a.gap:
@@ -102,7 +160,7 @@ def _flight(a: argparse.Namespace, scen: str, seed: int,
     vs = np.array([s.v_n_mps[:2] for s in fl.truth])
     ft = np.array([f.t_ns for f in fl.frames])
     el = np.array([f.tracking.el_deg if f.tracking else np.nan for f in fl.frames])
-    cfg = FactorGraphConfig(calibration="none", sensor_suite=a.preset)
+    cfg = FactorGraphConfig(calibration="none", sensor_suite=a.preset, mode=a.mode)
     runs = {
         "theodolite": _layers(make_estimators(["theodolite"], frames[0])[0], frames),
         "radar": _layers(make_estimators(["radar"], frames[0])[0], frames),
@@ -112,21 +170,34 @@ def _flight(a: argparse.Namespace, scen: str, seed: int,
     ref = runs["radar+INS"][1:]
     d = air_floor_uv(np.array([lw.t_start_ns for lw in ref], dtype=np.int64),
                      np.array([lw.t_end_ns for lw in ref], dtype=np.int64), tn, vs, w)
+    launch_ns = int(fl.metadata["launch_t_ns"])
     for name, lws in [*runs.items(), ("air floor", ref)]:
         for j, lw in enumerate(lws[1:] if name != "air floor" else lws):
             # layer 0 (the release) is left out
             m = (ft >= lw.t_start_ns) & (ft <= lw.t_end_ns)
             e_l = float(np.nanmean(el[m])) if np.isfinite(el[m]).any() else np.nan
+            comp2 = math.nan
             if name == "air floor":
                 err = float(np.hypot(d[j, 0], d[j, 1]))
             else:
                 mt = (tn >= lw.t_start_ns) & (tn <= lw.t_end_ns)
                 tu, tv = w[mt].mean(axis=0)
                 err = float(np.hypot(lw.u_mps - tu, lw.v_mps - tv))
+                comp2 = 0.5 * err ** 2
             for k, (lo, hi) in enumerate(BINS):
                 if lo <= e_l < hi:
                     rows.setdefault(name, {}).setdefault(k, {}).setdefault(
                         seed, []).append(err)
+                    if name in bounds:
+                        t_b, b = bounds[name]
+                        t_mid = (0.5 * (lw.t_start_ns + lw.t_end_ns) - launch_ns) / 1e9
+                        # the floor of the reference layer spanning the same time
+                        jr = min(range(len(ref)), key=lambda i: abs(
+                            ref[i].t_start_ns + ref[i].t_end_ns
+                            - lw.t_start_ns - lw.t_end_ns))
+                        brows.setdefault(name, {}).setdefault(k, []).append(
+                            (comp2, float(np.interp(t_mid, t_b, b)) ** 2,
+                             0.5 * float(d[jr, 0] ** 2 + d[jr, 1] ** 2)))
 
 
 if __name__ == "__main__":
