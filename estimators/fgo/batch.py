@@ -62,8 +62,12 @@ class BatchEngine:
         self.result: gtsam.Values | None = None
         self.stats: dict[str, float | int | str | None] = {}
         # the initialiser (:meth:`_initialise`)
-        self.live: FixedLagEngine | None = FixedLagEngine(config, builder, publish=False)
+        self.live: FixedLagEngine | None = FixedLagEngine(
+            config, builder, publish=False, relinearize=config.batch.initialiser_relinearize)
         self._live_fallbacks = 0
+        # graph indexes of magnetometer factors not re-made at their record's position
+        # (the block holds them: _refresh)
+        self._native_stale: set[int] = set()
         self._live_error = ""
 
     def _add_factor(self, f: gtsam.NonlinearFactor) -> int:
@@ -118,12 +122,14 @@ class BatchEngine:
         # costs no separate convergence tail)
         iters = trials = refreshes = 0
 
-        def solver(lam: float = 1e-4) -> LevenbergMarquardt:
+        def solver(lam: float = 1e-4, prev: LevenbergMarquardt | None = None
+                   ) -> LevenbergMarquardt:
             return LevenbergMarquardt(self._split_graph(), ordering=ordering,
                                       velocity_tol_mps=self.cfg.batch.velocity_tol_mps,
                                       # from the live estimates, near the solution:
                                       # identity damping takes full Gauss-Newton steps
-                                      scaling="identity", lambda_initial=lam)
+                                      scaling="identity", lambda_initial=lam,
+                                      damping_from=prev)  # same keys: same damping rows
 
         def solve(lm: LevenbergMarquardt, est_: gtsam.Values, n: int) -> gtsam.Values:
             nonlocal iters, trials
@@ -152,10 +158,10 @@ class BatchEngine:
         lm = solver()
         est = solve(lm, est, 3)       # positions near the solution,
         if maybe_refresh(est):        # gravity and field re-evaluated there,
-            lm = solver(lm.lam)
+            lm = solver(lm.lam, lm)
         est = solve(lm, est, self.cfg.batch.max_iterations)
         if maybe_refresh(est):        # and once more if the solve still moved them
-            est = solve(solver(lm.lam), est, 5)
+            est = solve(solver(lm.lam, lm), est, 5)
         del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
         t_solve = time.perf_counter()
         self.result = est
@@ -204,10 +210,12 @@ class BatchEngine:
                 idx.append(i)
                 params.append(r.mag_params(r.scale, r.p_t))
         if not params:
+            self._remake_native()
             return self.graph
         try:
             block = MagnetometerBlock(params)
         except ValueError:  # mixed keys or kernels: leave the graph as it is
+            self._remake_native()
             return self.graph
         return SplitGraph(self._graph_without(set(idx)), block)
 
@@ -266,9 +274,26 @@ class BatchEngine:
             if r.make is None:
                 continue
             r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
+            if r.mag_params is not None:
+                # the solver and the marginals take this factor from the magnetometer
+                # block, made from mag_params at r.p_t (_split_graph); the graph's own
+                # factor is re-made only if there is no block
+                self._native_stale.add(i)
+                continue
             r.factor = r.make(r.scale, r.p_t)
             self.graph.replace(i, r.factor)
         return {kf.index: np.asarray(est.atPose3(kf.x).translation()) for kf in self.kfs}
+
+    def _remake_native(self) -> None:
+        """The graph's own magnetometer factors that :meth:`_refresh` left to the block,
+        made at their records' positions (the graph without a block)."""
+        recs = dict(self.records)
+        for i in sorted(self._native_stale):
+            r = recs[i]
+            assert r.make is not None and r.p_t is not None
+            r.factor = r.make(r.scale, r.p_t)
+            self.graph.replace(i, r.factor)
+        self._native_stale.clear()
 
     def layer_cov(self, t0_ns: int, t1_ns: int) -> FloatArray | None:
         if self.marginals is None or self.result is None:

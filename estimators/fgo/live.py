@@ -113,12 +113,14 @@ class FixedLagEngine:
     ``publish=False``: the batch's initialiser (:class:`~inswind.estimators.fgo.batch.
     BatchEngine`): no state is returned and no layer covariance kept; each keyframe's
     estimate as it leaves the window (its final one) and the flight constants' last
-    estimate are collected in ``finals``.
+    estimate are collected in ``finals``. ``relinearize=False``: iSAM2 never
+    relinearises (``batch.initialiser_relinearize``).
     """
 
     def __init__(self, config: FactorGraphConfig, builder: GraphBuilder,
-                 publish: bool = True) -> None:
+                 publish: bool = True, relinearize: bool = True) -> None:
         self.publish = publish
+        self.relinearize = relinearize
         self.finals = gtsam.Values()
         self.cfg = config
         self.b = builder
@@ -127,6 +129,11 @@ class FixedLagEngine:
         self.window: deque[_WindowEntry] = deque()
         self.buffer: deque[tuple[float, GraphIncrement]] = deque()
         self.estimate: gtsam.Values | None = None
+        # publish=False: the full estimate is computed only when a keyframe leaves the
+        # window (_current); between, the new keyframes' own estimates (_refresh_estimate)
+        self._stale = False
+        self._recent: list[tuple[Keyframe, tuple[gtsam.Pose3, FloatArray,
+                                                 gtsam.imuBias.ConstantBias]]] = []
         # update costs (s) of the last 3600 keyframes, a preallocated ring (28.8 kB: a
         # deque of float objects grew by ~0.1 MB over the first hour)
         self._times = np.zeros(3600)
@@ -166,6 +173,7 @@ class FixedLagEngine:
             thr.insert((ch, np.full(len(self.b.global_sigmas(key)), c.live.relinearize_threshold)))
         p.setRelinearizeThreshold(thr)
         p.relinearizeSkip = self.cfg.live.relinearize_skip
+        p.enableRelinearization = self.relinearize
         p.findUnusedFactorSlots = True
         return p
 
@@ -183,7 +191,7 @@ class FixedLagEngine:
         """Update the smoother with ``inc``; the new keyframe's state (at the launch:
         every post-launch keyframe still in the window) is returned as provisional."""
         t0 = time.perf_counter()
-        if self._n_updates == 0 and self.cfg.live.relinearize_skip > 1:
+        if self._n_updates == 0 and self.relinearize and self.cfg.live.relinearize_skip > 1:
             # iSAM2 relinearises on every live.relinearize_skip-th update, counted from the
             # smoother's first: empty updates shift that count by a per-sonde phase, so a
             # station's sondes switched on in the same second do not all relinearise in
@@ -202,12 +210,13 @@ class FixedLagEngine:
             self.smoother.update(g, inc.values, {k: self._block(v) for k, v in ts.items()})
         except (RuntimeError, IndexError, ValueError) as exc:
             self._fallback(inc, exc)
+        kf_new = inc.keyframe
+        latest: tuple[gtsam.Pose3, FloatArray, gtsam.imuBias.ConstantBias] | None = None
         try:  # an update can succeed and leave a system the estimate cannot be solved from
-            est = self.smoother.calculateEstimate()
+            latest = self._refresh_estimate(kf_new)
         except (RuntimeError, IndexError, ValueError) as exc:
             self._fallback(inc, exc)
-            est = self.smoother.calculateEstimate()
-        self.estimate = est
+            latest = self._refresh_estimate(kf_new)
         t_now = max(ts.values()) if ts else (self.window[-1].kf.t_s if self.window else 0.0)
         self.buffer.append((t_now, inc))
         keep_s = self.cfg.live.lag_s + self.cfg.live.marginalize_every_s + 10.0
@@ -220,9 +229,13 @@ class FixedLagEngine:
         if inc.keyframe is not None:
             kf = inc.keyframe
             self.window.append(_WindowEntry(kf, list(inc.records)))
-            self.b.set_latest(kf.index, est.atPose3(kf.x), est.atVector(kf.v),
-                              est.atConstantBias(kf.b))
-        if not self.publish:
+            if latest is None:
+                assert self.estimate is not None
+                latest = (self.estimate.atPose3(kf.x), self.estimate.atVector(kf.v),
+                          self.estimate.atConstantBias(kf.b))
+            self.b.set_latest(kf.index, *latest)
+        est = self.estimate
+        if not self.publish or est is None:
             pass
         elif inc.launch_t_ns is not None:
             out.provisional = [KeyframeState(e.kf, est.atPose3(e.kf.x), est.atVector(e.kf.v))
@@ -235,11 +248,40 @@ class FixedLagEngine:
             self._n_times += 1
         return out
 
+    def _refresh_estimate(self, kf: Keyframe | None
+                          ) -> tuple[gtsam.Pose3, FloatArray, gtsam.imuBias.ConstantBias] | None:
+        """The smoother's estimate after an update. Publishing (or an increment without
+        a keyframe): the whole window's, into :attr:`estimate`. ``publish=False``: only
+        the new keyframe's pose, velocity and bias, returned (the builder's next
+        prediction starts there); the window's estimate is left stale until a
+        keyframe leaves it (:meth:`_current`). Both read the same back-substituted
+        delta (iSAM2's ``calculateEstimate`` of a key retracts the same entry of
+        ``getDelta()`` as the whole-window call), so the values are identical; the
+        window's copy and retraction (~0.6 ms per update, ~2 s of the tactical hour's
+        batch) are done once per marginalisation block instead of once per keyframe."""
+        if self.publish or kf is None:
+            self.estimate, self._stale = self.smoother.calculateEstimate(), False
+            self._recent = []
+            return None
+        sm = self.smoother
+        out = (sm.calculateEstimatePose3(kf.x), sm.calculateEstimateVector(kf.v),
+               sm.calculateEstimateConstantBias(kf.b))
+        self._stale = True
+        self._recent.append((kf, out))
+        return out
+
+    def _current(self) -> gtsam.Values:
+        """The smoother's whole-window estimate now (computed if stale)."""
+        if self._stale or self.estimate is None:
+            self.estimate, self._stale = self.smoother.calculateEstimate(), False
+            self._recent = []
+        return self.estimate
+
     def settle(self, everything: bool = False) -> EngineUpdate:
         """The post-launch keyframes that the next update will marginalise (``everything``:
         all left in the window), final from now on; their settled residuals feed the
         adaptive noise and their information is folded into the layer covariances."""
-        if self.estimate is None:
+        if self.estimate is None and not self._stale:
             return EngineUpdate()
         if everything:
             return EngineUpdate(final=self._capture(0.0, everything=True))
@@ -274,8 +316,9 @@ class FixedLagEngine:
                    else self.cfg.prelaunch.keyframe_s)
         limit = self._block(t_now + spacing + 0.25) - self.cfg.live.lag_s
         out: list[KeyframeState] = []
-        est = self.estimate
-        assert est is not None
+        if not self.window or not (everything or self._block(self.window[0].kf.t_s) < limit):
+            return out
+        est = self._current()
         final: list[int] = []
         while self.window and (everything or self._block(self.window[0].kf.t_s) < limit):
             e = self.window.popleft()
@@ -316,7 +359,8 @@ class FixedLagEngine:
                 self.smoother.update(inc.graph(), inc.values, {})
             except (RuntimeError, IndexError, ValueError) as exc:
                 self._fallback(inc, exc)
-            self.estimate = self.smoother.calculateEstimate()
+            self.estimate, self._stale = self.smoother.calculateEstimate(), False
+            self._recent = []
         self._advance_cov(everything=True)
         return EngineUpdate()
 
@@ -324,10 +368,11 @@ class FixedLagEngine:
         """Every keyframe's final estimate and the flight constants' last one (the
         batch's initial values; ``publish=False``)."""
         self.finish()
-        if self.estimate is not None:
+        if self.estimate is not None or self._stale:
             self._capture(0.0, everything=True)
-            glob = [k for k in self.b.global_keys() if self.estimate.exists(k)]
-            self.finals.insert(self.estimate.extract(glob))
+            est = self._current()
+            glob = [k for k in self.b.global_keys() if est.exists(k)]
+            self.finals.insert(est.extract(glob))
         return self.finals
 
     def layer_flagged(self, t0_ns: int, t1_ns: int) -> bool:
@@ -443,7 +488,14 @@ class FixedLagEngine:
         """
         self.fallbacks += 1
         self.last_error = f"{type(exc).__name__}: {str(exc)[:200]}"
-        prev = self.estimate if self.estimate is not None else gtsam.Values()
+        prev = gtsam.Values(self.estimate) if self.estimate is not None else gtsam.Values()
+        for kf_r, (pose, vel, bias) in self._recent:  # estimated after the full estimate
+            for k in (kf_r.x, kf_r.v, kf_r.b):
+                if prev.exists(k):
+                    prev.erase(k)
+            prev.insert(kf_r.x, pose3=pose)
+            prev.insert(kf_r.v, vector=vel)
+            prev.insert(kf_r.b, constant_bias=bias)
         window_kfs = [e.kf for e in self.window]
         if inc.keyframe is not None:
             window_kfs = window_kfs + [inc.keyframe]

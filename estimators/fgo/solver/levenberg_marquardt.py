@@ -202,7 +202,9 @@ class LevenbergMarquardt:
     on these graphs: :class:`~inswind.estimators.fgo.solver.marginals.QrMarginals` stays QR.
 
     The system may not change between runs (re-made factors need a new solver): ``D``
-    and the error of the last solution are kept.
+    and the error of the last solution are kept. ``damping_from``: a solver of another
+    system on the same keys whose identity damping rows this one reuses (both
+    ``scaling="identity"``; otherwise ignored): the batch's solver after a refresh.
     """
 
     def __init__(
@@ -219,6 +221,7 @@ class LevenbergMarquardt:
         scaling: Literal["marquardt", "identity"] = "identity",
         log: list[tuple[int, float, float, float]] | None = None,
         linear_solver: Literal["cholesky", "qr"] = "cholesky",
+        damping_from: LevenbergMarquardt | None = None,
     ) -> None:
         self.graph = graph
         self.rel_tol, self.abs_tol = rel_tol, abs_tol
@@ -241,6 +244,14 @@ class LevenbergMarquardt:
         self._v_index: NDArray[np.intp] | None = None  # their entries in a step's vector
         self._v_dim = 0
         self._last: tuple[gtsam.Values, float] | None = None  # last solution, its error
+        if (damping_from is not None and scaling == "identity"
+                and damping_from.scaling == "identity" and damping_from._keys):
+            # identity damping rows depend on the keys and their dimensions only: a solver
+            # of a re-made system on the same keys takes them as they are (run checks)
+            self._keys, self._dims = damping_from._keys, damping_from._dims
+            self._v_keys = damping_from._v_keys
+            self._scale = damping_from._scale
+            self._rows, self._damping = damping_from._rows, dict(damping_from._damping)
 
     def _damped(self, lin: gtsam.GaussianFactorGraph, lam: float
                 ) -> gtsam.GaussianFactorGraph:
@@ -299,6 +310,8 @@ class LevenbergMarquardt:
         (``qr_fallbacks``: damped steps solved by QR although Cholesky was asked for,
         after a failure or below a failed ``lambda``)."""
         t0 = time.perf_counter()
+        if self._keys and len(self._keys) != values.size():
+            raise ValueError(f"{values.size()} values for a solver of {len(self._keys)} keys")
         if not self._keys:
             # each key's tangent dimension from its own value: a flight constant's size
             # follows the configuration (the IMU axis-error vector has one entry per

@@ -1,0 +1,199 @@
+"""The batch's shortcuts give the reference path's numbers.
+
+* The batch's initialiser (a fixed-lag smoother with ``publish=False``) reads the
+  smoother's estimate of the new keyframe only, and the whole window's when keyframes
+  leave it: its final estimates equal, bit for bit, those of a publishing smoother that
+  reads the whole window after every update (same builder inputs, same iSAM2 delta).
+* ``batch.initialiser_relinearize``: the initialiser's iSAM2 never relinearises when
+  False (its linearisation point of a keyframe stays where the keyframe's factors were
+  first linearised), relinearises when True; the whole-flight solve from either start
+  gives the same layers within 1 cm/s and their sigmas within 1e-3 (relative).
+* A solver made after a refresh takes the previous solver's identity damping rows
+  (``damping_from``): the same iterations and solution as a solver that builds its own.
+* The refresh leaves the graph's own magnetometer factors to the block; re-made
+  (:meth:`BatchEngine._remake_native`) they give the block's error.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gtsam
+import numpy as np
+import pytest
+
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.estimators.fgo.batch import BatchEngine
+from inswind.estimators.fgo.live import FixedLagEngine
+from inswind.estimators.fgo.solver.levenberg_marquardt import LevenbergMarquardt
+from inswind.scenarios.simulate import simulate_scenario
+
+
+@pytest.fixture(scope="module")
+def flight():  # type: ignore[no-untyped-def]
+    return simulate_scenario("table2_30mps_090", 3, duration_s=420.0,
+                             sensor_preset="tactical", calibration="factory")
+
+
+def _cfg(mode: str = "batch", **batch: object) -> FactorGraphConfig:
+    cfg = FactorGraphConfig(sensor_suite="tactical", calibration="factory", mode=mode,
+                            keep_samples=False)
+    return dataclasses.replace(cfg, batch=dataclasses.replace(cfg.batch, **batch))
+
+
+def _batch(flight, **batch: object):  # type: ignore[no-untyped-def]
+    est = FactorGraphEstimator(_cfg(**batch))
+    for f in flight.frames:
+        est.push(f)
+    return est, est.finish()
+
+
+def test_lazy_window_estimate_equals_full_estimate(flight) -> None:  # type: ignore[no-untyped-def]
+    """publish=False keeps finals bit-equal to a smoother reading its window each update."""
+    est = FactorGraphEstimator(_cfg())
+    b = est.builder
+    lazy = FixedLagEngine(est.cfg, b, publish=False)
+    full = FixedLagEngine(est.cfg, b, publish=True)
+    full.cov = None  # the estimates only (no layer covariances)
+    rec = _Recorder(b)
+    states = {}
+    n_keyframes = n_window = 0
+    for f in flight.frames:
+        inc = b.push(f)
+        if inc is None:
+            continue
+        full.add(inc)  # drives the builder (set_latest, adaptive residuals)
+        for s in full.settle().final:
+            states[s.kf.index] = s
+        lazy.b = rec
+        lazy.add(inc)
+        stale = lazy._stale
+        lazy.settle()
+        lazy.b = b
+        if inc.keyframe is not None:
+            n_keyframes += 1
+            n_window += stale and not lazy._stale
+            # the new keyframe's estimate is the one the publishing smoother gave
+            pose, vel, bias = rec.latest
+            assert pose.equals(b._nav.pose(), 0.0)
+            assert np.array_equal(vel, b._nav.velocity())
+            assert bias.equals(b._bias, 0.0)
+    finals = lazy.collect_finals()
+    assert 0 < n_window < n_keyframes / 3  # the window read once per marginalisation block
+    assert len(states) > 200
+    for k, s in states.items():
+        assert finals.atPose3(s.kf.x).equals(s.pose, 0.0), k
+        assert np.array_equal(finals.atVector(s.kf.v), s.vel), k
+
+
+class _Recorder:
+    """The builder as the second engine sees it: reads pass through, feedback is kept
+    aside (the first engine already gave it)."""
+
+    def __init__(self, b: object) -> None:
+        self._b = b
+        self.latest: tuple = ()
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._b, name)
+
+    def set_latest(self, k: int, *args: object) -> None:
+        self.latest = args
+
+    def observe_residual(self, *args: object) -> None:
+        pass
+
+
+def test_initialiser_relinearize_option(flight) -> None:  # type: ignore[no-untyped-def]
+    est_off, off = _batch(flight)  # default: initialiser_relinearize=False
+    est_on, on = _batch(flight, initialiser_relinearize=True)
+    assert _cfg().batch.initialiser_relinearize is False
+    lo = {(lw.kind, lw.index): lw for lw in off.layers + off.levels}
+    ln = {(lw.kind, lw.index): lw for lw in on.layers + on.levels}
+    assert lo.keys() == ln.keys() and len(lo) >= 5
+    for k, a in lo.items():
+        c = ln[k]
+        assert abs(a.u_mps - c.u_mps) < 0.01 and abs(a.v_mps - c.v_mps) < 0.01, k
+        assert abs(a.sigma_u_mps / c.sigma_u_mps - 1.0) < 1e-3, k
+        assert abs(a.sigma_v_mps / c.sigma_v_mps - 1.0) < 1e-3, k
+
+
+def test_initialiser_without_relinearisation_keeps_first_point(flight) -> None:  # type: ignore[no-untyped-def]
+    """What the option switches: with it off, iSAM2's linearisation point of every
+    variable is the value it was inserted with, even at thresholds that relinearise
+    the window when it is on."""
+    cfg = _cfg()
+    cfg = dataclasses.replace(cfg, live=dataclasses.replace(
+        cfg.live, relinearize_threshold=1e-4, relinearize_position_m=0.1,
+        relinearize_velocity_mps=0.01))
+    for relin, expect_kept in ((False, True), (True, False)):
+        est = FactorGraphEstimator(cfg)
+        b = est.builder
+        eng = FixedLagEngine(cfg, b, publish=False, relinearize=relin)
+        first = gtsam.Values()
+        kept = True
+        for f in flight.frames[:300]:
+            inc = b.push(f)
+            if inc is None:
+                continue
+            new = [int(k) for k in inc.values.keys() if not first.exists(int(k))]
+            if new:
+                first.insert(inc.values.extract(new))
+            eng.add(inc)
+            eng.settle()
+            lin = eng.smoother.getLinearizationPoint()
+            keys = [int(k) for k in lin.keys()]
+            kept &= first.extract(keys).equals(lin, 0.0)
+        assert kept is expect_kept
+
+
+def test_damping_rows_shared_after_refresh() -> None:
+    """A second solver on the same keys with damping_from: same steps as its own rows."""
+    xs = [gtsam.symbol("x", i) for i in range(4)]
+    vs = [gtsam.symbol("v", i) for i in range(4)]
+    bs = [gtsam.symbol("b", i) for i in range(4)]
+    g = gtsam.NonlinearFactorGraph()
+    vals = gtsam.Values()
+    rng = np.random.default_rng(7)
+    for i in range(4):
+        p = gtsam.Pose3(gtsam.Rot3.Rz(0.1 * i), rng.normal(size=3))
+        g.add(gtsam.PriorFactorPose3(xs[i], p, gtsam.noiseModel.Isotropic.Sigma(6, 0.3)))
+        g.add(gtsam.PriorFactorVector(vs[i], rng.normal(size=3),
+                                      gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+        g.add(gtsam.PriorFactorConstantBias(bs[i], gtsam.imuBias.ConstantBias(),
+                                            gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+        vals.insert(xs[i], gtsam.Pose3())
+        vals.insert(vs[i], np.zeros(3))
+        vals.insert(bs[i], gtsam.imuBias.ConstantBias(rng.normal(size=3), np.zeros(3)))
+    first = LevenbergMarquardt(g, lambda_initial=1e-2)
+    mid, _ = first.run(vals, 1)
+    own = LevenbergMarquardt(g, lambda_initial=first.lam)
+    shared = LevenbergMarquardt(g, lambda_initial=first.lam, damping_from=first)
+    assert shared._rows is first._rows
+    a, ia = own.run(mid, 20)
+    c, ic = shared.run(mid, 20)
+    assert ia["iterations"] == ic["iterations"] and ia["error"] == ic["error"]
+    for k in xs:
+        assert a.atPose3(k).equals(c.atPose3(k), 0.0)
+    with pytest.raises(ValueError):  # other keys: not the system the rows were made for
+        LevenbergMarquardt(g, damping_from=first).run(_drop(mid, vs[0]), 1)
+
+
+def _drop(values: gtsam.Values, key: int) -> gtsam.Values:
+    out = gtsam.Values(values)
+    out.erase(key)
+    return out
+
+
+def test_refresh_leaves_native_magnetometer_factors_to_the_block(flight) -> None:  # type: ignore[no-untyped-def]
+    est, _ = _batch(flight, refresh_min_shift_m=0.0)  # a refresh however little moved
+    eng = est._engine
+    assert isinstance(eng, BatchEngine) and eng.result is not None
+    assert eng.stats["batch_refreshes"] == 1 and eng._native_stale
+    # the block is made at the records' positions; the graph's own factors are the
+    # builder's until re-made, then the same system
+    split = eng._split_graph()
+    e_block = split.error(eng.result)
+    eng._remake_native()
+    assert not eng._native_stale
+    assert abs(eng.graph.error(eng.result) - e_block) < 1e-9 * e_block
