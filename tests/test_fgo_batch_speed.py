@@ -4,10 +4,6 @@
   smoother's estimate of the new keyframe only, and the whole window's when keyframes
   leave it: its final estimates equal, bit for bit, those of a publishing smoother that
   reads the whole window after every update (same builder inputs, same iSAM2 delta).
-* ``batch.initialiser_relinearize``: the initialiser's iSAM2 never relinearises when
-  False (its linearisation point of a keyframe stays where the keyframe's factors were
-  first linearised), relinearises when True; the whole-flight solve from either start
-  gives the same layers within 1 cm/s and their sigmas within 1e-3 (relative).
 * A solver made after a refresh takes the previous solver's identity damping rows
   (``damping_from``): the same iterations and solution as a solver that builds its own.
 * The refresh leaves the graph's own magnetometer factors to the block; re-made
@@ -102,49 +98,6 @@ class _Recorder:
 
     def observe_residual(self, *args: object) -> None:
         pass
-
-
-def test_initialiser_relinearize_option(flight) -> None:  # type: ignore[no-untyped-def]
-    est_off, off = _batch(flight)  # default: initialiser_relinearize=False
-    est_on, on = _batch(flight, initialiser_relinearize=True)
-    assert _cfg().batch.initialiser_relinearize is False
-    lo = {(lw.kind, lw.index): lw for lw in off.layers + off.levels}
-    ln = {(lw.kind, lw.index): lw for lw in on.layers + on.levels}
-    assert lo.keys() == ln.keys() and len(lo) >= 5
-    for k, a in lo.items():
-        c = ln[k]
-        assert abs(a.u_mps - c.u_mps) < 0.01 and abs(a.v_mps - c.v_mps) < 0.01, k
-        assert abs(a.sigma_u_mps / c.sigma_u_mps - 1.0) < 1e-3, k
-        assert abs(a.sigma_v_mps / c.sigma_v_mps - 1.0) < 1e-3, k
-
-
-def test_initialiser_without_relinearisation_keeps_first_point(flight) -> None:  # type: ignore[no-untyped-def]
-    """What the option switches: with it off, iSAM2's linearisation point of every
-    variable is the value it was inserted with, even at thresholds that relinearise
-    the window when it is on."""
-    cfg = _cfg()
-    cfg = dataclasses.replace(cfg, live=dataclasses.replace(
-        cfg.live, relinearize_threshold=1e-4, relinearize_position_m=0.1,
-        relinearize_velocity_mps=0.01))
-    for relin, expect_kept in ((False, True), (True, False)):
-        est = FactorGraphEstimator(cfg)
-        b = est.builder
-        eng = FixedLagEngine(cfg, b, publish=False, relinearize=relin)
-        first = gtsam.Values()
-        kept = True
-        for f in flight.frames[:300]:
-            inc = b.push(f)
-            if inc is None:
-                continue
-            new = [int(k) for k in inc.values.keys() if not first.exists(int(k))]
-            if new:
-                first.insert(inc.values.extract(new))
-            eng.add(inc)
-            eng.settle()
-            lin = eng.smoother.getLinearizationPoint()
-            keys = [int(k) for k in lin.keys()]
-            kept &= first.extract(keys).equals(lin, 0.0)
-        assert kept is expect_kept
 
 
 def test_damping_rows_shared_after_refresh() -> None:

@@ -31,7 +31,6 @@ from inswind.estimators.fgo.engine import (
     mean_cov,
     select_keyframes,
 )
-from inswind.estimators.fgo.keys import X
 from inswind.estimators.fgo.live import FixedLagEngine
 from inswind.estimators.fgo.mag_block import MagnetometerBlock, SplitGraph
 from inswind.estimators.fgo.records import GraphIncrement, Keyframe, MeasurementRecord
@@ -62,8 +61,7 @@ class BatchEngine:
         self.result: gtsam.Values | None = None
         self.stats: dict[str, float | int | str | None] = {}
         # the initialiser (:meth:`_initialise`)
-        self.live: FixedLagEngine | None = FixedLagEngine(
-            config, builder, publish=False, relinearize=config.batch.initialiser_relinearize)
+        self.live: FixedLagEngine | None = FixedLagEngine(config, builder, publish=False)
         self._live_fallbacks = 0
         # graph indexes of magnetometer factors not re-made at their record's position
         # (the block holds them: _refresh)
@@ -143,8 +141,9 @@ class BatchEngine:
 
         def maybe_refresh(est_: gtsam.Values) -> bool:
             nonlocal p_eval, refreshes
-            shift = max(float(np.linalg.norm(np.asarray(est_.atPose3(kf.x).translation())
-                                             - p_eval[kf.index])) for kf in self.kfs)
+            p_now = self._positions(est_)
+            shift = max(float(np.linalg.norm(p_now[kf.index] - p_eval[kf.index]))
+                        for kf in self.kfs)
             self.stats["batch_max_shift_m"] = shift
             if refreshes >= self.cfg.batch.refresh_passes or (
                     shift < self.cfg.batch.refresh_min_shift_m):
@@ -171,9 +170,10 @@ class BatchEngine:
         # solution, a horizontal information no sensor carries) are re-made at it; the
         # magnetometer factors and gravity were made within batch.refresh_min_shift_m of
         # it (docs/decisions/0014-fgo-package-and-config.md)
+        p_sol = self._positions(est)
         for i, r in self.records:
             if r.kind == "baro" and r.make is not None:
-                r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
+                r.p_t = p_sol[r.keyframe]
                 r.factor = r.make(r.scale, r.p_t)
                 self.graph.replace(i, r.factor)
         try:
@@ -259,21 +259,21 @@ class BatchEngine:
         # gravity and the measurement factors stay as the builder made them, at its
         # predictions (the live estimate of the keyframe before, one interval on), until
         # the refresh after the solve's first iterations
-        return est, {kf.index: np.asarray(self.values.atPose3(kf.x).translation())
-                     for kf in self.kfs}
+        return est, self._positions(self.values)
 
     def _refresh(self, est: gtsam.Values) -> dict[int, FloatArray]:
         """Gravity and the measurement factors (model field, pressure-height row)
         re-evaluated at the solution (adaptive scales kept)."""
+        pos = self._positions(est)
         for k, (_, params) in self.imu.items():
             prev, kf = self.kfs[k - 1], self.kfs[k]
-            p0 = np.asarray(est.atPose3(prev.x).translation())
+            p0 = pos[prev.index]
             v0 = est.atVector(prev.v)
             params.n_gravity = self.b.gravity_t(p0 + 0.5 * (kf.t_s - prev.t_s) * v0)
         for i, r in self.records:
             if r.make is None:
                 continue
-            r.p_t = np.asarray(est.atPose3(X(r.keyframe)).translation())
+            r.p_t = pos[r.keyframe]
             if r.mag_params is not None:
                 # the solver and the marginals take this factor from the magnetometer
                 # block, made from mag_params at r.p_t (_split_graph); the graph's own
@@ -282,7 +282,19 @@ class BatchEngine:
                 continue
             r.factor = r.make(r.scale, r.p_t)
             self.graph.replace(i, r.factor)
-        return {kf.index: np.asarray(est.atPose3(kf.x).translation()) for kf in self.kfs}
+        return pos
+
+    def _positions(self, values: gtsam.Values) -> dict[int, FloatArray]:
+        """Every keyframe's position in ``values`` (m, ``t``) by keyframe index: the
+        keyframes' poses are the only ``Pose3`` values, in key (= index) order, read in
+        one call (``utilities.extractPose3``, rows ``[R (row-major), p]``) instead of a
+        pose per keyframe."""
+        M = gtsam.utilities.extractPose3(values)
+        xs = sorted(self.kfs, key=lambda kf: kf.x)
+        if M.shape[0] != len(xs):  # some keyframe without a pose: one by one
+            return {kf.index: np.asarray(values.atPose3(kf.x).translation()) for kf in xs}
+        P = np.array(M[:, 9:12])
+        return {kf.index: P[i] for i, kf in enumerate(xs)}
 
     def _remake_native(self) -> None:
         """The graph's own magnetometer factors that :meth:`_refresh` left to the block,

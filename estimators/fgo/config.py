@@ -353,25 +353,12 @@ class BatchConfig:
     velocity_tol_mps : float or None
         The solve also stops once an accepted step at the damping floor moves no velocity
         by more than this (m/s); None: error decrease only.
-    initialiser_relinearize : bool
-        Whether the fixed-lag smoother that gives the solve its initial values (run over
-        the same increments, publishing nothing) relinearises its window (the
-        ``live.relinearize_*`` thresholds, checked every ``live.relinearize_skip``
-        updates). False: each factor stays at the point it was first linearised at (the
-        builder's prediction, one interval on from the smoother's estimate of the
-        keyframe before); the smoother still solves its window at every update. The
-        whole-flight solve relinearises every factor at each iteration, so the
-        initialiser's relinearisations only move the starting point: on a
-        relinearisation check the smoother re-eliminates the window from every
-        variable past its threshold, most of its update time
-        (docs/decisions/0007-batch-solver-speed.md).
     """
 
     max_iterations: int = 10
     refresh_passes: int = 1
     refresh_min_shift_m: float = 200.0
     velocity_tol_mps: float | None = 0.25
-    initialiser_relinearize: bool = False
 
     def __post_init__(self) -> None:
         if self.max_iterations < 1:

@@ -113,14 +113,12 @@ class FixedLagEngine:
     ``publish=False``: the batch's initialiser (:class:`~inswind.estimators.fgo.batch.
     BatchEngine`): no state is returned and no layer covariance kept; each keyframe's
     estimate as it leaves the window (its final one) and the flight constants' last
-    estimate are collected in ``finals``. ``relinearize=False``: iSAM2 never
-    relinearises (``batch.initialiser_relinearize``).
+    estimate are collected in ``finals``.
     """
 
     def __init__(self, config: FactorGraphConfig, builder: GraphBuilder,
-                 publish: bool = True, relinearize: bool = True) -> None:
+                 publish: bool = True) -> None:
         self.publish = publish
-        self.relinearize = relinearize
         self.finals = gtsam.Values()
         self.cfg = config
         self.b = builder
@@ -173,7 +171,6 @@ class FixedLagEngine:
             thr.insert((ch, np.full(len(self.b.global_sigmas(key)), c.live.relinearize_threshold)))
         p.setRelinearizeThreshold(thr)
         p.relinearizeSkip = self.cfg.live.relinearize_skip
-        p.enableRelinearization = self.relinearize
         p.findUnusedFactorSlots = True
         return p
 
@@ -191,7 +188,7 @@ class FixedLagEngine:
         """Update the smoother with ``inc``; the new keyframe's state (at the launch:
         every post-launch keyframe still in the window) is returned as provisional."""
         t0 = time.perf_counter()
-        if self._n_updates == 0 and self.relinearize and self.cfg.live.relinearize_skip > 1:
+        if self._n_updates == 0 and self.cfg.live.relinearize_skip > 1:
             # iSAM2 relinearises on every live.relinearize_skip-th update, counted from the
             # smoother's first: empty updates shift that count by a per-sonde phase, so a
             # station's sondes switched on in the same second do not all relinearise in
