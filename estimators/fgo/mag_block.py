@@ -86,17 +86,30 @@ class MagnetometerBlock:
                            dtype=float)
         self._has_G = any(p.field_gradient_t is not None for p in params)
         self._unit = gtsam.noiseModel.Unit.Create(3)
+        self._rows: NDArray[np.intp] | None = None  # the factors' rows among the poses
+        self._row_keys = np.zeros(0, dtype=np.uint64)
 
     def __len__(self) -> int:
         return len(self.pose_keys)
 
+    def _poses(self, values: gtsam.Values) -> tuple[FloatArray, FloatArray]:
+        """The factors' rotations ``C_tb`` (n, 3, 3) and positions (n, 3) in ``values``,
+        from one ``utilities.extractPose3`` call (every pose, rows ``[R row-major, p]``
+        in key order) instead of a pose per factor; the rows of the factors' keys are
+        found once per set of pose keys."""
+        keys = np.array(gtsam.utilities.allPose3s(values).keys(), dtype=np.uint64)
+        if self._rows is None or not np.array_equal(keys, self._row_keys):
+            where = {int(k): i for i, k in enumerate(keys.tolist())}
+            self._rows = np.array([where[k] for k in self.pose_keys], dtype=np.intp)
+            self._row_keys = keys
+        M = gtsam.utilities.extractPose3(values)[self._rows]
+        return M[:, :9].reshape(-1, 3, 3), M[:, 9:12]
+
     def _residuals(self, values: gtsam.Values) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Rotations ``C_tb`` (n, 3, 3), predicted body field ``m`` (n, 3), errors (n, 3)."""
-        poses = [values.atPose3(k) for k in self.pose_keys]
-        R = np.array([x.rotation().matrix() for x in poses])
+        R, p = self._poses(values)
         b = self.b_t
         if self._has_G:
-            p = np.array([x.translation() for x in poses], dtype=float)
             b = b + np.einsum("nij,nj->ni", self.G, p - self.p0)
         if self.fe is not None:
             b = b + np.asarray(values.atVector(self.fe), dtype=float)
