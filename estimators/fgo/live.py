@@ -254,8 +254,9 @@ class FixedLagEngine:
         keyframe leaves it (:meth:`_current`). Both read the same back-substituted
         delta (iSAM2's ``calculateEstimate`` of a key retracts the same entry of
         ``getDelta()`` as the whole-window call), so the values are identical; the
-        window's copy and retraction (~0.6 ms per update, ~2 s of the tactical hour's
-        batch) are done once per marginalisation block instead of once per keyframe."""
+        window's copy and retraction (0.12 ms per update, 0.43 s of CPU on the tactical
+        factory hour: docs/decisions/0007-batch-solver-speed.md) are done once per
+        marginalisation block instead of once per keyframe."""
         if self.publish or kf is None:
             self.estimate, self._stale = self.smoother.calculateEstimate(), False
             self._recent = []
@@ -477,7 +478,9 @@ class FixedLagEngine:
         """Rebuild the window in a new smoother after a failure.
 
         The window's factors (kept in ``self.buffer``) whose variables are all still in the
-        window are re-added, with the last estimates as values and priors on the oldest
+        window are re-added, with the last estimates as values (``publish=False``: the
+        last whole-window estimate, the keyframes added since at their own estimates,
+        :meth:`_refresh_estimate`) and priors on the oldest
         keyframe (loose: 0.02 rad, 50 m, 2 m/s, the bias power-up sigmas) standing in for
         the marginalised past. The first two failures re-seed an
         ``IncrementalFixedLagSmoother`` (fast); from the third on, a
