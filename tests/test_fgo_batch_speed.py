@@ -3,7 +3,9 @@
 * The batch's initialiser (a fixed-lag smoother with ``publish=False``) reads the
   smoother's estimate of the new keyframe only, and the whole window's when keyframes
   leave it: its final estimates equal, bit for bit, those of a publishing smoother that
-  reads the whole window after every update (same builder inputs, same iSAM2 delta).
+  reads the whole window after every update (same builder inputs, same iSAM2 delta);
+  a smoother failure between two whole-window reads rebuilds the window from the last
+  whole-window estimate and the new keyframes' own estimates.
 * A solver made after a refresh takes the previous solver's identity damping rows
   (``damping_from``): the same iterations and solution as a solver that builds its own.
 * The refresh leaves the graph's own magnetometer factors to the block; re-made
@@ -150,3 +152,54 @@ def test_refresh_leaves_native_magnetometer_factors_to_the_block(flight) -> None
     eng._remake_native()
     assert not eng._native_stale
     assert abs(eng.graph.error(eng.result) - e_block) < 1e-9 * e_block
+
+
+def test_fallback_between_window_reads(flight) -> None:  # type: ignore[no-untyped-def]
+    """A smoother failure between two whole-window reads (publish=False) rebuilds the
+    window at the last whole-window estimate, the keyframes added since at their own
+    estimates."""
+    est = FactorGraphEstimator(_cfg())
+    b = est.builder
+    eng = FixedLagEngine(est.cfg, b, publish=False)
+    tested = False
+    for f in flight.frames:
+        inc = b.push(f)
+        if inc is None:
+            continue
+        if (not tested and inc.keyframe is not None and b.launch_t_ns is not None
+                and eng._stale and len(eng._recent) >= 3 and eng.estimate is not None):
+            recent = list(eng._recent)
+            window = [e.kf for e in eng.window]
+            full = gtsam.Values(eng.estimate)
+            eng.smoother = _Failing(eng.smoother)
+            eng.add(inc)
+            eng.settle()
+            assert eng.fallbacks == 1 and "forced" in eng.last_error
+            lin = eng.smoother.getLinearizationPoint()
+            own = {kf.index for kf, _ in recent}
+            for kf, (pose, vel, bias) in recent:
+                assert lin.atPose3(kf.x).equals(pose, 0.0)
+                assert np.array_equal(lin.atVector(kf.v), vel)
+                assert lin.atConstantBias(kf.b).equals(bias, 0.0)
+            older = [kf for kf in window if kf.index not in own and lin.exists(kf.x)]
+            assert older
+            for kf in older:
+                assert lin.atPose3(kf.x).equals(full.atPose3(kf.x), 0.0)
+            tested = True
+            continue
+        eng.add(inc)
+        eng.settle()
+    assert tested
+
+
+class _Failing:
+    """A smoother whose next update raises (what GTSAM's marginalisation failures do)."""
+
+    def __init__(self, real: object) -> None:
+        self._real = real
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._real, name)
+
+    def update(self, *args: object) -> None:
+        raise RuntimeError("forced failure")
