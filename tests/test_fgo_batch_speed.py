@@ -10,6 +10,9 @@
   (``damping_from``): the same iterations and solution as a solver that builds its own.
 * The refresh leaves the graph's own magnetometer factors to the block; re-made
   (:meth:`BatchEngine._remake_native`) they give the block's error.
+* End to end, on a 7-minute tactical factory flight: the batch's layers and sigmas
+  with every shortcut equal, bit for bit, those of the reference path (each shortcut
+  patched back to the plain computation).
 """
 
 from __future__ import annotations
@@ -17,12 +20,14 @@ from __future__ import annotations
 import dataclasses
 
 import gtsam
+import msgspec
 import numpy as np
 import pytest
 
 from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
 from inswind.estimators.fgo.batch import BatchEngine
 from inswind.estimators.fgo.live import FixedLagEngine
+from inswind.estimators.fgo.mag_block import MagnetometerBlock
 from inswind.estimators.fgo.solver.levenberg_marquardt import LevenbergMarquardt
 from inswind.scenarios.simulate import simulate_scenario
 
@@ -203,3 +208,48 @@ class _Failing:
 
     def update(self, *args: object) -> None:
         raise RuntimeError("forced failure")
+
+
+def test_batch_layers_equal_reference_path(flight, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """The batch's layers and sigmas with every shortcut equal, bit for bit, those of the
+    reference path: the initialiser reading its whole window after every update, each
+    solver building its own damping rows, the refresh re-making the graph's own
+    magnetometer factors, poses read one key at a time."""
+    _, fast = _batch(flight, refresh_min_shift_m=0.0)
+
+    def full_read(self, kf):  # type: ignore[no-untyped-def]
+        self.estimate, self._stale = self.smoother.calculateEstimate(), False
+        self._recent = []
+        return None
+
+    init = LevenbergMarquardt.__init__
+
+    def own_rows(self, graph, **kw):  # type: ignore[no-untyped-def]
+        kw.pop("damping_from", None)
+        init(self, graph, **kw)
+
+    refresh = BatchEngine._refresh
+
+    def refresh_native(self, est):  # type: ignore[no-untyped-def]
+        out = refresh(self, est)
+        self._remake_native()
+        return out
+
+    def positions(self, values):  # type: ignore[no-untyped-def]
+        return {kf.index: np.asarray(values.atPose3(kf.x).translation()) for kf in self.kfs}
+
+    def poses(self, values):  # type: ignore[no-untyped-def]
+        ps = [values.atPose3(k) for k in self.pose_keys]
+        return (np.array([p.rotation().matrix() for p in ps]),
+                np.array([p.translation() for p in ps], dtype=float))
+
+    monkeypatch.setattr(FixedLagEngine, "_refresh_estimate", full_read)
+    monkeypatch.setattr(LevenbergMarquardt, "__init__", own_rows)
+    monkeypatch.setattr(BatchEngine, "_refresh", refresh_native)
+    monkeypatch.setattr(BatchEngine, "_positions", positions)
+    monkeypatch.setattr(MagnetometerBlock, "_poses", poses)
+    _, ref = _batch(flight, refresh_min_shift_m=0.0)
+    assert fast.diagnostics["batch_refreshes"] == ref.diagnostics["batch_refreshes"] == 1
+    assert len(fast.layers) >= 5
+    assert msgspec.json.encode(fast.layers) == msgspec.json.encode(ref.layers)
+    assert msgspec.json.encode(fast.levels) == msgspec.json.encode(ref.levels)
