@@ -37,7 +37,7 @@ def main() -> None:
     p.add_argument("--sensors", default=None, help="default: the file's sensor preset")
     p.add_argument("--calibration", default=None)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="FactorGraphConfig option by its dotted path, e.g. live.lag_s=30 "
+                   help="FactorGraphConfig option by its dotted path, e.g. live.lag_s=90 "
                    "(JSON value), fgo only")
     a = p.parse_args()
     flight = read_flight(a.flight)

@@ -65,10 +65,12 @@ def test_sections_validate_their_fields() -> None:
 
 
 def test_cross_section_check_and_section_types() -> None:
-    # the live window must hold the pre-launch guard: a fixed-lag check only
-    with pytest.raises(ValueError, match="prelaunch.guard_s"):
-        FactorGraphConfig(calibration="none", live=LiveConfig(lag_s=35.0))
-    FactorGraphConfig(calibration="none", mode="batch", live=LiveConfig(lag_s=35.0))
+    # the live window must hold the pre-launch guard, in both modes: the batch starts from a
+    # pass of the live smoother (a 30 s window made that pass's rebuild fail at launch
+    # on the tactical hour)
+    for mode in ("fixed_lag", "batch"):
+        with pytest.raises(ValueError, match="prelaunch.guard_s"):
+            FactorGraphConfig(calibration="none", mode=mode, live=LiveConfig(lag_s=35.0))
     FactorGraphConfig(calibration="none", live=LiveConfig(lag_s=35.0),
                       prelaunch=PrelaunchConfig(guard_s=10.0))
     with pytest.raises(TypeError, match="live must be a LiveConfig"):

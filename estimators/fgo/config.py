@@ -427,11 +427,13 @@ class FactorGraphConfig:
             if not isinstance(getattr(self, name), cls):
                 raise TypeError(f"{name} must be a {cls.__name__}, got "
                                 f"{type(getattr(self, name)).__name__}")
-        if self.mode == "fixed_lag" and not (self.live.lag_s - self.live.marginalize_every_s
-                                             >= self.prelaunch.guard_s + 10.0):
+        # both modes: the batch is initialised by a pass of the live smoother
+        if not (self.live.lag_s - self.live.marginalize_every_s
+                >= self.prelaunch.guard_s + 10.0):
             raise ValueError("live.lag_s - live.marginalize_every_s must exceed "
                              "prelaunch.guard_s + 10 s (pre-launch priors are added to keys "
-                             "still in the window)")
+                             "still in the window; the batch is initialised by the live "
+                             "smoother, so this holds in both modes)")
 
     def suite(self) -> SensorSuite:
         s = self.sensor_suite
