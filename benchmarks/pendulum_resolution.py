@@ -53,6 +53,7 @@ from inswind.estimators.pendulum import (
     centred_moving_average,
     resolution_from_gains,
 )
+from inswind.models.balloon import DEFAULT_DRAG_TAU_S
 from inswind.models.wind import SinusoidWindField, WaveComponent, fit_height_sinusoids
 from inswind.scenarios.catalog import get_scenario
 from inswind.scenarios.simulate import make_wind_field, simulate_scenario
@@ -64,6 +65,7 @@ try:  # the operational baseline's window, if the baselines module is present
 except ImportError:  # pragma: no cover - the same definition, stated here
     LOWPASS_WINDOW_S = 60.0
 
+DRAG_TAU_S = DEFAULT_DRAG_TAU_S  # the simulated balloon's drag lag (FlightConfig default)
 WAVELENGTHS_M = (20.0, 25.0, 30.0, 40.0, 50.0, 70.0, 100.0, 150.0, 200.0, 300.0, 500.0)
 SINC_3DB = 0.44295  # sinc(x) = 1/sqrt(2) at x = 0.44295
 LINES = {
@@ -88,9 +90,14 @@ def wave_field(seed: int, amp: float, scenario: str) -> SinusoidWindField:
 
 def run_flight(seed: int, preset: str, calibration: str, line: str, duration_s: float,
                amp: float, skip_s: float, ins: bool, scenario: str,
-               kind: str = "waves", pconf: dict[str, object] | None = None
+               kind: str = "waves", pconf: dict[str, object] | None = None,
+               variants: dict[str, dict[str, object]] | None = None
                ) -> dict[str, object]:
-    """One flight; ``kind`` "waves" (sinusoids added: gains) or "plain" (residuals)."""
+    """One flight; ``kind`` "waves" (sinusoids added: gains) or "plain" (residuals).
+
+    ``variants``: further ``pendulum_gnss`` configurations (``pconf`` updated by each) run
+    on the same telemetry, as series ``pendulum_gnss+LABEL``.
+    """
     waves = wave_field(seed, amp, scenario)
     field = waves if kind == "waves" else waves.base
     t0 = time.perf_counter()
@@ -111,6 +118,9 @@ def run_flight(seed: int, preset: str, calibration: str, line: str, duration_s: 
     ests: dict[str, PendulumGnssEstimator | PendulumInsEstimator] = {
         "pendulum_gnss": PendulumGnssEstimator(PendulumConfig(line_length_m=30.0,
                                                               **(pconf or {})))}  # type: ignore[arg-type]
+    for label, extra in (variants or {}).items():
+        ests[f"pendulum_gnss+{label}"] = PendulumGnssEstimator(PendulumConfig(
+            line_length_m=30.0, **{**(pconf or {}), **extra}))  # type: ignore[arg-type]
     if ins:
         ests["pendulum_ins"] = PendulumInsEstimator(PendulumConfig(line_length_m=30.0,
                                                                    **(pconf or {})))  # type: ignore[arg-type]
@@ -162,6 +172,16 @@ def run_flight(seed: int, preset: str, calibration: str, line: str, duration_s: 
                                "sig": np.full((gi_a.size, 2), np.nan)}
     t_l = tr.t_launch_s
     t_end = tr.t_s[-1]
+    if kind == "waves":
+        # the measurement's own check: the first-order drag lag's closed-form gain
+        # |1 / (1 + 2 pi i w tau / lambda)| averaged over this flight's ascent rates w
+        sel = (tr.t_s > t_l + skip_s) & (tr.t_s < t_end - 0.5 * LOWPASS_WINDOW_S)
+        w_up = tr.balloon_v_n[sel, 2]
+        g_cf = np.array([np.mean(1.0 / np.abs(1.0 + 2j * np.pi * w_up * DRAG_TAU_S / x))
+                         for x in lam])
+        out["balloon_closed_form"] = {"gain_u": g_cf.tolist(), "gain_v": g_cf.tolist(),
+                                      "mean_ascent_mps": float(np.mean(w_up)),
+                                      "resolution_m": resolution_from_gains(lam, g_cf)}
     for name, sr in series.items():
         idx = sr["idx"]
         # the baselines' centred windows need their half-width inside the flight
@@ -243,8 +263,9 @@ def summarise(results: list[dict[str, object]]) -> str:
     out = []
     keys = sorted({(str(r["preset"]), str(r["calibration"]), str(r["line"])) for r in results},
                   key=lambda k: (k[0], list(LINES).index(k[2])))
-    names = ["balloon_truth", "pendulum_gnss", "pendulum_ins", "gnss_raw", "lowpass_60s",
-             "lowpass_3db300"]
+    var = sorted({k for r in results for k in r if str(k).startswith("pendulum_gnss+")})
+    names = ["balloon_closed_form", "balloon_truth", "pendulum_gnss", *var, "pendulum_ins",
+             "gnss_raw", "lowpass_60s", "lowpass_3db300"]
     lam = np.array(WAVELENGTHS_M)
     for preset, cal, line in keys:
         rs = [r for r in results
@@ -256,8 +277,9 @@ def summarise(results: list[dict[str, object]]) -> str:
             seeds = ",".join(str(r["seed"]) for r in waves)
             out.append(f"Gain |H| (median over u, v and seeds {seeds}) and 3 dB resolution:\n")
             out.append("| series | 3 dB resolution (m) | effective resolution (m) | "
+                       "effective, per flight (m) | "
                        + " | ".join(f"{x:g} m" for x in lam) + " |")
-            out.append("|" + "---|" * (3 + lam.size))
+            out.append("|" + "---|" * (4 + lam.size))
             for n in names:
                 rr = [r[n] for r in waves if n in r]
                 if not rr:
@@ -269,9 +291,15 @@ def summarise(results: list[dict[str, object]]) -> str:
                     e = np.median(np.array([np.concatenate([x["rel_err_u"], x["rel_err_v"]])  # type: ignore[index]
                                             .reshape(2, -1) for x in rr]), axis=(0, 1))
                     eff = f"{effective_resolution_m(lam, g, e):.0f}"
+                    per = [effective_resolution_m(
+                        lam, np.median([x["gain_u"], x["gain_v"]], axis=0),  # type: ignore[index]
+                        np.median([x["rel_err_u"], x["rel_err_v"]], axis=0))  # type: ignore[index]
+                        for x in rr]
+                    spread = f"{min(per):.0f}-{max(per):.0f}"
                 else:
                     eff = "-"
-                out.append(f"| {n} | {res:.0f} | {eff} | "
+                    spread = "-"
+                out.append(f"| {n} | {res:.0f} | {eff} | {spread} | "
                            + " | ".join(f"{x:.2f}" for x in g) + " |")
             out.append("\nRelative error amplitude |A_pub - A_air| / |A_air| at each wavelength "
                        "(0: the published wind reproduces the air's sinusoid in amplitude and "
@@ -293,7 +321,7 @@ def summarise(results: list[dict[str, object]]) -> str:
                        "vs air at the balloon (m/s) | within 2 sigma (per component) | "
                        "median sigma (m/s) |")
             out.append("|---|---|---|---|---|")
-            for n in names[1:]:
+            for n in names[2:]:
                 rr = [r[n] for r in plain if n in r]
                 if not rr:
                     continue
@@ -326,10 +354,18 @@ def main(argv: list[str] | None = None) -> int:
                     help="only print the tables of earlier --json files (pooled)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="PendulumConfig fields for both pendulum estimators (Python literals)")
+    ap.add_argument("--variant", action="append", default=[], metavar="LABEL:KEY=VALUE,...",
+                    help="a further pendulum_gnss configuration on the same flights, as the "
+                         "series pendulum_gnss+LABEL (repeatable)")
     a = ap.parse_args(argv)
     import ast
 
     pconf = {k: ast.literal_eval(v) for k, _, v in (x.partition("=") for x in a.set)}
+    variants: dict[str, dict[str, object]] = {}
+    for spec in a.variant:
+        label, _, kv = spec.partition(":")
+        variants[label] = {k: ast.literal_eval(v) for k, _, v in
+                           (x.partition("=") for x in kv.split(",") if x)}
     if a.summarise:
         pooled: list[dict[str, object]] = []
         for path in a.summarise:
@@ -345,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
             for seed in seeds:
                 for kind in a.kinds:
                     r = run_flight(seed, preset, cal or "none", line, a.duration, a.amp,
-                                   a.skip, a.ins, a.scenario, kind, pconf)
+                                   a.skip, a.ins, a.scenario, kind, pconf, variants)
                     pg = r["pendulum_gnss"]
                     what = (f"{pg['resolution_m']:.0f} m" if kind == "waves"  # type: ignore[index]
                             else f"residual {pg['swing_residual_rms_mps']:.2f} m/s")  # type: ignore[index]

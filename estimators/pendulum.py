@@ -46,6 +46,17 @@ frame. This module estimates each term from the telemetry only:
   reported on simulated flexible lines (docs/pendulum.md). Option ``swing_lowpass_hz``
   (``pendulum_gnss``) low-passes the predicted swing to remove the bending mode's share.
 
+From the balloon to the air (``pendulum_gnss``, option ``balloon_lag_tau_s``): the
+balloon follows the air through its linearised drag, ``dv_b/dt = (W - v_b) / tau`` with
+``tau = m_eff V / F`` (effective mass, ascent rate, free lift;
+:func:`inswind.models.balloon.balloon_drag_time_constant_s`), which at 5 m/s halves the
+power of 41 m wind structure. The 1-s series ``v_b`` is passed through a zero-phase
+low-passed inverse of that lag, ``W = f * (v_b + tau dv_b/dt)`` (:func:`lag_inverse_taps`,
+cut-off ``lag_lowpass_hz``, published ``lag_half_s`` late, :class:`LagInverter`). The
+low-pass bounds the receiver noise that the derivative would amplify: at 0.2 Hz the white
+noise comes out at 0.81 of its input, the swing-model error (at the pendulum frequency)
+at 1.25.
+
 Two velocity sources:
 
 ``PendulumGnssEstimator`` (``pendulum_gnss``)
@@ -62,21 +73,27 @@ Two velocity sources:
 
 Uncertainty of each 1-s wind (per component, independent)::
 
-    sigma^2 = sigma_v^2 + (L sigma_rate)^2 + ((rel + sigma_psi) |v_swing|)^2 + sigma_air^2
+    sigma^2 = sigma_v^2 + (L sigma_rate)^2 + (rel^2 + sigma_psi^2) |v_swing|^2 / 2
+              + sigma_air^2
+
+and, through the lag inversion, ``sum_j a_j^2 sigma_v,j^2 + |G(f_swing)|^2 sigma_swing^2
++ sigma_air^2`` (:class:`LagInverter`; ``sigma_swing^2`` the two swing terms above)
 
 with ``sigma_v`` the velocity source's (the receiver's reported velocity accuracy, or
 ``ins_velocity_sigma_mps``), ``sigma_rate`` the gyro noise over one increment
 (``rate_sigma_rps``), ``rel`` the relative error of the line model
 (``line_model_rel_sigma``: a flexible line, the axis estimate), ``sigma_psi`` the heading
-error (rad) and ``sigma_air`` the balloon's own departure from the air
-(``balloon_air_sigma_mps``: its drag lag behind small-scale wind). These are stated,
+error (rad) and ``sigma_air`` the published wind's departure from the air
+(``balloon_air_sigma_mps``: the balloon's drag lag behind small-scale wind, or, after the
+inversion, the structure above its cut-off and the lag model's own error). These are stated,
 configurable assumptions; docs/pendulum.md reports how they cover the simulated errors.
 
 Simplifications (each written here, none flatters the estimate): the IMU is at the line's
 end (lever arm of centimetres ignored); the line is straight and of the configured
-length from release on (no unwinder paying it out); the balloon is taken to move with the
-air (its drag lag, 1-2 s, is not inverted: it limits the resolution to ~40 m at 5 m/s);
-the GNSS antenna is at the IMU.
+length from release on (no unwinder paying it out); the GNSS antenna is at the IMU; the
+balloon's response to the air is the linearised first-order drag with the configured
+``tau`` (no wake-induced motion of its own, no pull of the line's tension; the cost of a
+``tau`` off by 25 % is measured in docs/pendulum.md).
 
 References: [CIMO8]; [Groves]; [Mahony2008]; [WMM2025]; [Faber2023] (the operational
 low-pass this replaces).
@@ -85,7 +102,7 @@ low-pass this replaces).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -102,6 +119,7 @@ from inswind.estimators.layers import (
 )
 from inswind.estimators.strapdown import Strapdown, coarse_alignment, static_gyro_bias
 from inswind.models import earth, geomagnetic
+from inswind.models.balloon import DEFAULT_DRAG_TAU_S
 
 __all__ = [
     "PendulumConfig",
@@ -112,6 +130,9 @@ __all__ = [
     "PendulumInsEstimator",
     "centred_moving_average",
     "swing_lowpass_taps",
+    "lag_inverse_taps",
+    "taps_response",
+    "LagInverter",
     "resolution_from_gains",
 ]
 
@@ -161,6 +182,21 @@ class PendulumConfig:
         ``swing_lowpass_half_s`` late.
     swing_lowpass_half_s : float
         Half-length (s) of that filter's (Blackman) window.
+    balloon_lag_tau_s : float
+        ``pendulum_gnss`` only: the balloon's horizontal drag response time ``tau`` (s);
+        0 turns the step off. The swing-corrected series (the balloon's velocity) is
+        passed through :func:`lag_inverse_taps`, a zero-phase low-pass of the inverse of
+        the first-order drag lag ``dv_b/dt = (W - v_b) / tau``, so that the published
+        wind is the air's, ``W = v_b + tau dv_b/dt``, up to ``lag_lowpass_hz``, published
+        ``lag_half_s`` late. ``tau`` is the rig's:
+        :func:`inswind.models.balloon.balloon_drag_time_constant_s` of its balloon mass,
+        payload, free lift and ascent rate; the default is the standard rig's (200 g
+        balloon, 0.12 kg payload, 0.3 kg free lift, 5 m/s: 1.32 s).
+    lag_lowpass_hz : float
+        Cut-off (Hz) of that filter's windowed-sinc low-pass: it bounds the receiver
+        noise that the derivative amplifies, and sets the shortest resolved period.
+    lag_half_s : float
+        Half-length (s) of that filter's (Blackman) window, and the publication delay.
     line_axis_tau_s : float
         Time constant (s) of the body-frame mean of the specific force giving ``u_b``.
     estimate_line_axis : bool
@@ -199,6 +235,9 @@ class PendulumConfig:
     highpass_tau_s: float = 30.0
     swing_lowpass_hz: float = 0.0
     swing_lowpass_half_s: float = 15.0
+    balloon_lag_tau_s: float = DEFAULT_DRAG_TAU_S
+    lag_lowpass_hz: float = 0.2
+    lag_half_s: float = 15.0
     line_axis_tau_s: float = 120.0
     estimate_line_axis: bool = True
     rate_mean_tau_s: float = 120.0
@@ -224,6 +263,11 @@ class PendulumConfig:
         if not (math.isfinite(self.swing_lowpass_hz) and self.swing_lowpass_hz >= 0.0
                 and self.swing_lowpass_half_s >= 1.0):
             raise ValueError("swing_lowpass_hz >= 0 and swing_lowpass_half_s >= 1 s")
+        if not (math.isfinite(self.balloon_lag_tau_s) and self.balloon_lag_tau_s >= 0.0
+                and math.isfinite(self.lag_lowpass_hz) and 0.0 < self.lag_lowpass_hz < 0.5
+                and math.isfinite(self.lag_half_s) and self.lag_half_s >= 2.0):
+            raise ValueError("balloon_lag_tau_s >= 0, 0 < lag_lowpass_hz < 0.5 Hz "
+                             "(the 1-s series' Nyquist) and lag_half_s >= 2 s")
 
 
 @dataclass(frozen=True)
@@ -312,11 +356,19 @@ class SwingTracker:
 
     @property
     def swing_sigma_mps(self) -> float:
-        """1-sigma per component of the swing term (m/s), from the config's assumptions."""
+        """1-sigma per component of the swing term (m/s), from the config's assumptions.
+
+        ``hypot(L sigma_rate, sqrt(rel^2 + sigma_psi^2) |s| / sqrt 2)``: a scale error
+        ``rel`` and a rotation ``sigma_psi`` of the swing ``s`` are independent and
+        perpendicular (``(rel + i psi) s`` in complex ENU), so they add in quadrature,
+        and the error vector of a swing whose direction turns over the flight puts half
+        its variance on each component.
+        """
         c = self.config
         sw = float(np.hypot(self.swing_end_n[0], self.swing_end_n[1]))
         return math.hypot(c.line_length_m * c.rate_sigma_rps,
-                          (c.line_model_rel_sigma + c.heading_sigma_rad) * sw)
+                          math.hypot(c.line_model_rel_sigma, c.heading_sigma_rad)
+                          * sw / math.sqrt(2.0))
 
     def push(self, frame: TelemetryFrame) -> None:
         """Advance over one frame's increments (and magnetometer samples)."""
@@ -605,6 +657,124 @@ def swing_lowpass_taps(cutoff_hz: float, half_s: float, dt_s: float) -> FloatArr
     return np.asarray(h / h.sum(), dtype=np.float64)
 
 
+def lag_inverse_taps(tau_s: float, cutoff_hz: float, half_s: float,
+                     dt_s: float = 1.0) -> FloatArray:
+    """Taps of a zero-phase low-passed inverse of a first-order lag, on a uniform series.
+
+    The balloon follows the air through its drag lag ``dv_b/dt = (W - v_b) / tau``, so
+    ``W = v_b + tau dv_b/dt``. With ``f`` a low-pass kernel, the filter
+    ``y = f * (x + tau dx/dt) = (f - tau f') * x`` (integration by parts) is applied as::
+
+        y(t) = sum_j a_j x(t + t_j),   t_j = j dt,   j = -N .. N,   N = round(half_s / dt)
+        a_j  = f(t_j) / sum f  +  tau d_j / sum(d_j t_j),   d_j = -f'(t_j)
+
+    ``f(t) = 2 f_c sinc(2 f_c t) w(t)``, ``w`` the Blackman window over
+    ``[-half_s, half_s]`` and ``f'`` its exact derivative. The normalisation makes
+    ``sum a_j = 1`` (unit gain at 0 Hz) and ``sum a_j t_j = tau`` (a ramp comes out
+    ``tau`` ahead, as ``x + tau dx/dt``), exactly. Frequency response
+    ``sum a_j exp(i w t_j) = F(w) (1 + i w tau)``, ``F`` the low-pass's, so that applied
+    to a lagged series ``x = W / (1 + i w tau)`` it returns ``F(w) W``. ``tau_s = 0``
+    gives the low-pass alone.
+    """
+    n = max(1, int(round(half_s / dt_s)))
+    t = np.arange(-n, n + 1) * dt_s
+    T = n * dt_s
+    x = np.pi * t / T
+    w = 0.42 + 0.5 * np.cos(x) + 0.08 * np.cos(2.0 * x)
+    dw = -(np.pi / T) * (0.5 * np.sin(x) + 0.16 * np.sin(2.0 * x))
+    u = 2.0 * cutoff_hz * t
+    sinc = np.sinc(u)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dsinc_du = np.where(u == 0.0, 0.0, (np.cos(np.pi * u) - sinc) / np.where(u == 0.0, 1.0, u))
+    f = 2.0 * cutoff_hz * sinc * w
+    df = 2.0 * cutoff_hz * (2.0 * cutoff_hz * dsinc_du * w + sinc * dw)
+    a = f / f.sum()
+    if tau_s > 0.0:
+        d = -df
+        a = a + tau_s * d / float(np.sum(d * t))
+    return np.asarray(a, dtype=np.float64)
+
+
+def taps_response(taps: FloatArray, dt_s: float, freq_hz: float) -> complex:
+    """``sum_j a_j exp(2 pi i f t_j)`` of centred taps (``t_j = j dt``, ``j = -N..N``)."""
+    n = taps.size // 2
+    t = np.arange(-n, n + 1) * dt_s
+    return complex(np.sum(taps * np.exp(2j * np.pi * freq_hz * t)))
+
+
+class LagInverter:
+    """Streaming :func:`lag_inverse_taps` on the 1-s winds, ``N dt`` late.
+
+    ``push`` one ``(t_ns, item, u, v, sigma_white, sigma_swing)`` per wind in time order;
+    it returns ``(item, u_air, v_air, sigma)`` for every wind whose window is complete.
+    A wind whose ``2N + 1`` neighbours are not all on the uniform grid (a missing fix, a
+    gap) is returned unfiltered with its own sigma: the balloon's velocity, not the
+    air's. Uncertainty of a filtered wind (per component)::
+
+        sigma^2 = sum_j a_j^2 sigma_white,j^2 + |G(f_swing)|^2 sigma_swing^2 + sigma_air^2
+
+    the white receiver noise through the taps, the swing-model error (narrow-band at the
+    pendulum frequency) through the filter's gain there, and the stated departure from
+    the air (``sigma_air``: structure above the cut-off, the lag model's own error).
+    """
+
+    def __init__(self, taps: FloatArray, dt_s: float, swing_hz: float,
+                 sigma_air_mps: float) -> None:
+        self.taps = taps
+        self._n = taps.size // 2
+        self._dt_ns = int(round(dt_s * _NS))
+        self._g_swing = abs(taps_response(taps, dt_s, swing_hz))
+        self._sig_air = sigma_air_mps
+        self._buf: list[tuple[int, object, float, float, float, float]] = []
+        self._next = 0  # index into _buf of the next wind to emit
+        self.n_filtered = 0
+        self.n_unfiltered = 0
+
+    def push(self, t_ns: int, item: object, u: float, v: float, sigma_white: float,
+             sigma_swing: float) -> list[tuple[object, float, float, float]]:
+        self._buf.append((t_ns, item, u, v, sigma_white, sigma_swing))
+        out = []
+        tol = self._dt_ns // 4
+        while self._next < len(self._buf) and (
+                t_ns >= self._buf[self._next][0] + self._n * self._dt_ns - tol):
+            out.append(self._emit(self._next))
+            self._next += 1
+        # drop what no later window needs
+        t_keep = (self._buf[self._next][0] if self._next < len(self._buf) else t_ns) \
+            - self._n * self._dt_ns - tol
+        k = 0
+        while k < self._next and self._buf[k][0] < t_keep:
+            k += 1
+        if k:
+            del self._buf[:k]
+            self._next -= k
+        return out
+
+    def flush(self) -> list[tuple[object, float, float, float]]:
+        out = [self._emit(k) for k in range(self._next, len(self._buf))]
+        self._next = len(self._buf)
+        return out
+
+    def _emit(self, c: int) -> tuple[object, float, float, float]:
+        t_c, item, u, v, s_w, s_s = self._buf[c]
+        tol = self._dt_ns // 4
+        lo = c - self._n
+        hi = c + self._n + 1
+        if lo >= 0 and hi <= len(self._buf) and all(
+                abs(self._buf[lo + j][0] - t_c - (j - self._n) * self._dt_ns) <= tol
+                for j in range(2 * self._n + 1)):
+            win = self._buf[lo:hi]
+            uv = np.array([[w[2], w[3]] for w in win])
+            sw = np.array([w[4] for w in win])
+            y = self.taps @ uv
+            sig = math.sqrt(float(np.sum(self.taps**2 * sw**2))
+                            + (self._g_swing * s_s) ** 2 + self._sig_air**2)
+            self.n_filtered += 1
+            return item, float(y[0]), float(y[1]), sig
+        self.n_unfiltered += 1
+        return item, u, v, math.sqrt(s_w**2 + s_s**2 + self._sig_air**2)
+
+
 class PendulumGnssEstimator(_PendulumBase):
     """GNSS velocity minus the estimated swing, at 1 s (see the module docstring)."""
 
@@ -615,6 +785,15 @@ class PendulumGnssEstimator(_PendulumBase):
         self._pending: list[tuple[TelemetryFrame, float, int, float]] = []
         self._taps: FloatArray | None = None
         self.tracker.keep_increments = self.config.swing_lowpass_hz > 0.0
+        c = self.config
+        self._sig_parts: dict[int, tuple[float, float]] = {}
+        self.lag: LagInverter | None = None
+        if c.balloon_lag_tau_s > 0.0:
+            # the pendulum frequency sqrt(g / L) / 2 pi with standard gravity (9.80665 m/s^2)
+            swing_hz = math.sqrt(9.80665 / c.line_length_m) / (2.0 * math.pi)
+            self.lag = LagInverter(
+                lag_inverse_taps(c.balloon_lag_tau_s, c.lag_lowpass_hz, c.lag_half_s, 1.0),
+                1.0, swing_hz, c.balloon_air_sigma_mps)
 
     def _publish(self, frame: TelemetryFrame, z_m: float) -> BalloonWind | None:
         return self._wind(frame, self.tracker.swing_end_n,
@@ -633,6 +812,8 @@ class PendulumGnssEstimator(_PendulumBase):
         vb = self._corrected(frame.t_ns, v, swing_n)
         sig_v = float(fix.sigma_vel_mps) if fix.sigma_vel_mps is not None else 0.5
         s = math.sqrt(sig_v**2 + tr.swing_sigma_mps**2 + c.balloon_air_sigma_mps**2)
+        if self.lag is not None:
+            self._sig_parts[frame.t_ns] = (sig_v, tr.swing_sigma_mps)
         return BalloonWind(
             t_ns=frame.t_ns, h_m=float(fix.h_m) + c.line_length_m * line_up,
             u_mps=float(vb[0]), v_mps=float(vb[1]), sigma_u_mps=s, sigma_v_mps=s,
@@ -641,6 +822,41 @@ class PendulumGnssEstimator(_PendulumBase):
 
     def _ready(self, frame: TelemetryFrame, z_m: float
                ) -> list[tuple[TelemetryFrame, float, BalloonWind]]:
+        return self._through_lag(self._ready_balloon(frame, z_m))
+
+    def _flush(self) -> list[tuple[TelemetryFrame, float, BalloonWind]]:
+        out = self._through_lag(self._flush_balloon())
+        if self.lag is not None:
+            out += self._lag_out(self.lag.flush())
+        return out
+
+    def _through_lag(self, ready: list[tuple[TelemetryFrame, float, BalloonWind]]
+                     ) -> list[tuple[TelemetryFrame, float, BalloonWind]]:
+        """The balloon's winds through the lag inversion, if configured (else as they are)."""
+        if self.lag is None:
+            return ready
+        out = []
+        for fr, z, w in ready:
+            sig_v, sig_s = self._sig_parts.pop(w.t_ns)
+            out += self._lag_out(self.lag.push(w.t_ns, (fr, z, w), w.u_mps, w.v_mps,
+                                               sig_v, sig_s))
+        return out
+
+    def _lag_out(self, done: list[tuple[object, float, float, float]]
+                 ) -> list[tuple[TelemetryFrame, float, BalloonWind]]:
+        out = []
+        for item, u, v, sig in done:
+            fr, z, w = item  # type: ignore[misc]
+            out.append((fr, z, replace(w, u_mps=u, v_mps=v, sigma_u_mps=sig,
+                                       sigma_v_mps=sig)))
+        if self.lag is not None:
+            self._diag["lag_filtered"] = self.lag.n_filtered
+            self._diag["lag_unfiltered"] = self.lag.n_unfiltered
+        return out
+
+    def _ready_balloon(self, frame: TelemetryFrame, z_m: float
+                       ) -> list[tuple[TelemetryFrame, float, BalloonWind]]:
+        """The balloon's winds that can be published after this frame."""
         c = self.config
         if c.swing_lowpass_hz <= 0.0:
             return super()._ready(frame, z_m)
@@ -676,7 +892,7 @@ class PendulumGnssEstimator(_PendulumBase):
         w = self._wind(frame, s, line_up)
         return [] if w is None else [(frame, z_m, w)]
 
-    def _flush(self) -> list[tuple[TelemetryFrame, float, BalloonWind]]:
+    def _flush_balloon(self) -> list[tuple[TelemetryFrame, float, BalloonWind]]:
         out = []
         while self._pending:
             out += self._emit_pending()

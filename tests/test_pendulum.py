@@ -26,6 +26,9 @@ from inswind.models.wind import fit_height_sinusoids
 from inswind.scenarios.simulate import SimulatedFlight, simulate_scenario
 
 SKIP_S = 60.0  # the line axis and the gain fit settle over the first minute
+# the swing correction compared with the true balloon: publish the balloon's velocity (the
+# lag inversion that turns it into the air's is tests/test_pendulum_lag.py's)
+BALLOON = {"balloon_lag_tau_s": 0.0}
 
 
 def _flight(seed: int, **flight: object) -> SimulatedFlight:
@@ -114,12 +117,12 @@ def test_gain_fit_recovers_a_rotation() -> None:
 # --- known swings on noise-free flights --------------------------------------------------------
 def test_gnss_correction_recovers_the_swing_noise_free() -> None:
     f = _flight(2)
-    r = _run(f, PendulumGnssEstimator(PendulumConfig(line_length_m=30.0)))
+    r = _run(f, PendulumGnssEstimator(PendulumConfig(line_length_m=30.0, **BALLOON)))
     swing = rms(r["swing_true"])
     assert swing > 1.0                                       # there is a swing to remove
     assert rms(r["swing_est"] - r["swing_true"]) < 0.1 * swing  # and it is recovered
     # without removing the body-frame mean rate (exact for error-free gyros) it is closer
-    r_b = _run(f, PendulumGnssEstimator(PendulumConfig(line_length_m=30.0,
+    r_b = _run(f, PendulumGnssEstimator(PendulumConfig(line_length_m=30.0, **BALLOON,
                                                        remove_rate_mean=False)))
     assert rms(r_b["swing_est"] - r_b["swing_true"]) < 0.06 * swing
     # what is published is the balloon's velocity within the receiver's noise (0.1 m/s per
@@ -159,7 +162,7 @@ def test_flexible_line_residual_is_bounded() -> None:
     turns the sonde's segment without moving the sonde as the rigid line would).
     """
     f = _flight(6, knot_mass_kg=0.02, knot_fraction=0.5)
-    r = _run(f, PendulumGnssEstimator(PendulumConfig(line_length_m=30.0)))
+    r = _run(f, PendulumGnssEstimator(PendulumConfig(line_length_m=30.0, **BALLOON)))
     before = rms(r["swing_true"])
     after = rms(r["pub"] - r["balloon"])
     assert after < 0.35 * before
@@ -176,9 +179,10 @@ def test_swing_lowpass_for_a_flexible_line() -> None:
     gain = [abs(np.sum(taps * np.exp(-2j * np.pi * f * t))) for f in (0.09, 0.4)]
     assert gain[0] > 0.999 and gain[1] < 1e-3   # passes an 11 s swing, stops a 2.5 s mode
     f = _flight(6, knot_mass_kg=0.02, knot_fraction=0.5)
-    est_plain = PendulumGnssEstimator(PendulumConfig(line_length_m=30.0))
+    est_plain = PendulumGnssEstimator(PendulumConfig(line_length_m=30.0, **BALLOON))
     plain = _run(f, est_plain)
-    est = PendulumGnssEstimator(PendulumConfig(line_length_m=30.0, swing_lowpass_hz=0.25))
+    est = PendulumGnssEstimator(PendulumConfig(line_length_m=30.0, swing_lowpass_hz=0.25,
+                                               **BALLOON))
     lp = _run(f, est)
     err_plain = rms(plain["pub"] - plain["balloon"])
     err_lp = rms(lp["pub"] - lp["balloon"])
