@@ -7,7 +7,9 @@ vertical wavelengths (20-800 m, ``--amp`` m/s on u and on v, random phases per s
 The same telemetry goes to:
 
 * ``pendulum_gnss`` (:mod:`inswind.estimators.pendulum`): GNSS velocity minus the
-  estimated swing, published at the estimated balloon height, 1 s;
+  estimated swing, through the inverse of the balloon's drag lag, published at the
+  estimated balloon height, 1 s; ``pendulum_gnss+LABEL`` (``--variant``) the same with
+  other configuration fields, on the same telemetry;
 * ``gnss_raw``: the GNSS velocity itself at 1 s (what the swing does to an unfiltered wind);
 * ``lowpass_60s``: the operational baseline ``gnss_lowpass`` (a centred 60 s moving
   average of the GNSS velocity, :class:`inswind.estimators.baselines.BaselineConfig`'s
@@ -17,7 +19,10 @@ The same telemetry goes to:
   (a low-pass that resolves the 300 m the operational filter is said to act at);
 * ``pendulum_ins`` (``--ins``): the INS-only variant (strapdown velocity minus the swing);
 * ``balloon_truth``: a reference, not an estimator: the simulator's true balloon velocity
-  at the same epochs (the limit of any wind that follows the balloon, set by its drag lag).
+  at the same epochs (the limit of any wind that follows the balloon, set by its drag lag);
+* ``balloon_closed_form``: the measurement's own check, the first-order drag lag's
+  closed-form gain averaged over the flight's true ascent rates (``balloon_truth``'s
+  measured gains should reproduce it).
 
 Measured per series: the gain ``|H(lambda)|`` at each injected wavelength (least-squares
 amplitude at the known wavenumber over the flight, divided by the injected amplitude,
@@ -33,7 +38,8 @@ the line), ``flex`` (a 20 g knot at mid-line: a double pendulum), ``axis+flex``.
 Example (the figures of docs/pendulum.md)::
 
     nice -n 10 .venv/bin/python benchmarks/pendulum_resolution.py --duration 1800 \\
-        --seeds 1 2 --presets paper:none industrial:none --lines rigid axis flex axis+flex
+        --seeds 1 2 --presets paper:none industrial:none --lines rigid axis flex axis+flex \\
+        --option-seeds 2 --variant nolag:balloon_lag_tau_s=0.0
 """
 
 from __future__ import annotations

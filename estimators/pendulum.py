@@ -103,6 +103,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -846,7 +847,7 @@ class PendulumGnssEstimator(_PendulumBase):
                  ) -> list[tuple[TelemetryFrame, float, BalloonWind]]:
         out = []
         for item, u, v, sig in done:
-            fr, z, w = item  # type: ignore[misc]
+            fr, z, w = cast("tuple[TelemetryFrame, float, BalloonWind]", item)
             out.append((fr, z, replace(w, u_mps=u, v_mps=v, sigma_u_mps=sig,
                                        sigma_v_mps=sig)))
         if self.lag is not None:

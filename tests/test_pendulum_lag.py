@@ -170,3 +170,20 @@ def test_config_rejects_bad_lag_values() -> None:
         PendulumConfig(lag_lowpass_hz=0.5)
     with pytest.raises(ValueError):
         PendulumConfig(lag_half_s=1.0)
+
+
+def test_swing_sigma_is_the_per_component_rms_of_a_scale_and_rotation_error() -> None:
+    """Monte Carlo of ``(rel + i psi) s`` with ``rel ~ N(0, 0.1)``, ``psi ~ N(0, 3 deg)``
+    and the swing's direction uniform: its rms per component is the tracker's sigma."""
+    from inswind.estimators.pendulum import SwingTracker
+
+    cfg = PendulumConfig(line_length_m=30.0, rate_sigma_rps=0.0)
+    tr = SwingTracker(cfg)
+    tr.swing_end_n = np.array([1.2, -0.9, 0.0])           # |s| = 1.5 m/s
+    rng = np.random.default_rng(5)
+    n = 200_000
+    s = 1.5 * np.exp(1j * rng.uniform(-np.pi, np.pi, n))
+    e = (0.1 * rng.standard_normal(n) + 1j * math.radians(3.0) * rng.standard_normal(n)) * s
+    rms_component = math.sqrt(0.5 * float(np.mean(np.abs(e) ** 2)))
+    assert tr.swing_sigma_mps == pytest.approx(rms_component, rel=0.01)
+    assert float(np.std(e.real)) == pytest.approx(rms_component, rel=0.01)
