@@ -440,13 +440,16 @@ class SwingGainFit:
     the prior ``g = 1`` with the weight of ``prior_var_m2ps2`` (m^2/s^2). ``arg g`` is a
     rotation about the vertical (heading error), ``|g|`` a scale (effective line length
     over L). Wind structure at the swing's own frequencies leaks into the fit in
-    proportion to its power over the swing's.
+    proportion to its power over the swing's. A gap in the samples of a window's length
+    (``calibration_tau_s``, e.g. a GNSS outage) leaves nothing of the window: the fit
+    starts again from the prior.
     """
 
     def __init__(self, highpass_tau_s: float, calibration_tau_s: float,
                  prior_var_m2ps2: float = 0.5) -> None:
         self._tau_hp = highpass_tau_s
         self._tau_fit = calibration_tau_s
+        self._prior = prior_var_m2ps2
         self._m_v: complex | None = None
         self._m_s = 0j
         self._A = complex(-prior_var_m2ps2)
@@ -455,8 +458,14 @@ class SwingGainFit:
 
     def update(self, v: complex, s: complex, dt_s: float) -> complex:
         """Add one sample; return the current gain."""
+        if dt_s >= self._tau_fit:
+            self._m_v = None
+            self._A, self._B = complex(-self._prior), self._prior
+            self.g = -self._A / self._B
         if self._m_v is None:
+            # the first sample (of the flight, or after a gap) only starts the means
             self._m_v, self._m_s = v, s
+            return self.g
         a = min(1.0, dt_s / self._tau_hp)
         self._m_v += a * (v - self._m_v)
         self._m_s += a * (s - self._m_s)

@@ -187,3 +187,17 @@ def test_swing_sigma_is_the_per_component_rms_of_a_scale_and_rotation_error() ->
     rms_component = math.sqrt(0.5 * float(np.mean(np.abs(e) ** 2)))
     assert tr.swing_sigma_mps == pytest.approx(rms_component, rel=0.01)
     assert float(np.std(e.real)) == pytest.approx(rms_component, rel=0.01)
+
+
+def test_gain_fit_restarts_from_the_prior_after_a_long_gap() -> None:
+    """A sample 10 minutes after the last (a GNSS outage) restarts the fit at g = 1."""
+    from inswind.estimators.pendulum import SwingGainFit
+
+    fit = SwingGainFit(highpass_tau_s=30.0, calibration_tau_s=60.0)
+    g_true = np.exp(1j * math.radians(30.0))
+    for k in range(600):
+        s = 1.5 * np.exp(2j * np.pi * k / 11.0)
+        fit.update(complex(-g_true * s), complex(s), 1.0)
+    assert abs(fit.g - g_true) < 0.05
+    g = fit.update(complex(-g_true * 1.5), 1.5 + 0j, 600.0)
+    assert g == 1.0 + 0j
