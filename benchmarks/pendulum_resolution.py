@@ -126,7 +126,7 @@ def run_flight(seed: int, preset: str, calibration: str, line: str, duration_s: 
                                                               **(pconf or {})))}  # type: ignore[arg-type]
     for label, extra in (variants or {}).items():
         ests[f"pendulum_gnss+{label}"] = PendulumGnssEstimator(PendulumConfig(
-            line_length_m=30.0, **{**(pconf or {}), **extra}))  # type: ignore[arg-type]
+            **{"line_length_m": 30.0, **(pconf or {}), **extra}))  # type: ignore[arg-type]
     if ins:
         ests["pendulum_ins"] = PendulumInsEstimator(PendulumConfig(line_length_m=30.0,
                                                                    **(pconf or {})))  # type: ignore[arg-type]
