@@ -31,6 +31,7 @@ from inswind.estimators.fgo.engine import (
     mean_cov,
     select_keyframes,
 )
+from inswind.estimators.fgo.imu_gravity import BlockGraph, ImuGravityBlock
 from inswind.estimators.fgo.keys import X
 from inswind.estimators.fgo.live import FixedLagEngine
 from inswind.estimators.fgo.mag_block import MagnetometerBlock, SplitGraph
@@ -40,6 +41,7 @@ from inswind.estimators.fgo.solver.levenberg_marquardt import (
     keyframe_dissection_ordering,
 )
 from inswind.estimators.fgo.solver.marginals import QrMarginals
+from inswind.models import earth
 
 __all__ = ["BatchEngine"]
 
@@ -58,8 +60,10 @@ class BatchEngine:
         self.kfs: list[Keyframe] = []
         self.records: list[tuple[int, MeasurementRecord]] = []  # (graph index, record)
         self.imu: dict[int, tuple[gtsam.ImuFactor, gtsam.PreintegrationParams]] = {}
+        self.imu_index: dict[int, int] = {}  # keyframe index -> its ImuFactor's graph index
         self.marginals: QrMarginals | None = None
         self.result: gtsam.Values | None = None
+        self._estimate: gtsam.Values | None = None  # the solve's current estimate
         self.stats: dict[str, float | int | str | None] = {}
         # the initialiser (:meth:`_initialise`)
         self.live: FixedLagEngine | None = FixedLagEngine(config, builder, publish=False)
@@ -75,7 +79,10 @@ class BatchEngine:
         self.live.add(inc)
         self.live.settle()
         for i in range(inc.factors.size()):
-            self._add_factor(inc.factors.at(i))
+            f = inc.factors.at(i)
+            gi = self._add_factor(f)
+            if isinstance(f, gtsam.ImuFactor) and inc.keyframe is not None:
+                self.imu_index[inc.keyframe.index] = gi
         for r in inc.records:
             self.records.append((self._add_factor(r.factor), r))
         self.values.insert(inc.values)
@@ -109,6 +116,7 @@ class BatchEngine:
         if not self.kfs:
             return EngineUpdate()
         est, p_eval = self._initialise()
+        self._estimate = est
         t_init = time.perf_counter()
         # elimination order: nested dissection of the keyframe chain, flight constants
         # last (keyframe_dissection_ordering: 125 ms per step instead of COLAMD's 159 ms)
@@ -133,6 +141,7 @@ class BatchEngine:
             self.stats["batch_qr_fallbacks"] = int(self.stats.get("batch_qr_fallbacks") or 0
                                                    ) + int(info_["qr_fallbacks"])
             self.stats["batch_error"] = info_["error"]
+            self._estimate = out
             return out
 
         def maybe_refresh(est_: gtsam.Values) -> bool:
@@ -194,22 +203,50 @@ class BatchEngine:
         })
         return out
 
-    def _split_graph(self) -> gtsam.NonlinearFactorGraph | SplitGraph:
+    def _split_graph(self) -> gtsam.NonlinearFactorGraph | SplitGraph | BlockGraph:
         """The graph with its magnetometer factors as one vectorised block (same system,
-        :mod:`inswind.estimators.fgo.mag_block`, docs/decisions/0007-batch-solver-speed.md),
-        or the graph itself when it has no such factors."""
+        :mod:`inswind.estimators.fgo.mag_block`, docs/decisions/0007-batch-solver-speed.md)
+        and, with ``graph.imu_gravity_gradient``, its IMU factors with gravity's position
+        dependence (:mod:`inswind.estimators.fgo.imu_gravity`); the graph itself when it
+        has neither."""
         idx, params = [], []
         for i, r in self.records:
             if r.mag_params is not None and r.p_t is not None:
                 idx.append(i)
                 params.append(r.mag_params(r.scale, r.p_t))
-        if not params:
-            return self.graph
-        try:
-            block = MagnetometerBlock(params)
-        except ValueError:  # mixed keys or kernels: leave the graph as it is
-            return self.graph
-        return SplitGraph(self._graph_without(set(idx)), block)
+        mag = None
+        if params:
+            try:
+                mag = MagnetometerBlock(params)
+            except ValueError:  # mixed keys or kernels: leave those factors in the graph
+                idx = []
+        imu = self._imu_gravity_block() if self.cfg.graph.imu_gravity_gradient else None
+        if imu is None:
+            if mag is None:
+                return self.graph
+            return SplitGraph(self._graph_without(set(idx)), mag)
+        blk, imu_idx = imu
+        skip = set(idx) | set(imu_idx)
+        return BlockGraph(self._graph_without(skip), [b for b in (mag, blk) if b is not None])
+
+    def _imu_gravity_block(self) -> tuple[ImuGravityBlock, list[int]] | None:
+        """The IMU factors as an :class:`ImuGravityBlock` at the current estimate (the
+        solution once there is one) and their graph indexes."""
+        est = self.result if self.result is not None else self._estimate
+        if est is None or not self.imu_index or self.b.origin is None:
+            return None
+        factors, g0, dts, gidx = [], [], [], []
+        for k, gi in sorted(self.imu_index.items()):
+            f, params = self.imu[k]
+            prev, kf = self.kfs[k - 1], self.kfs[k]
+            factors.append(f)
+            g0.append(np.asarray(params.n_gravity, dtype=float))
+            dts.append(kf.t_s - prev.t_s)
+            gidx.append(gi)
+        o = self.b.origin
+        blk = ImuGravityBlock(factors, np.array(g0), dts, (o.lat0_rad, o.lon0_rad, o.h0_m),
+                              np.asarray(earth.omega_ie_n(o.lat0_rad), dtype=float), est)
+        return blk, gidx
 
     def _graph_without(self, skip: set[int]) -> gtsam.NonlinearFactorGraph:
         """The graph's factors except those at the indexes ``skip`` (shared, not copied)."""

@@ -143,6 +143,17 @@ class GraphConfig:
         ``dp`` reads as a rotation of the field by ``dp / R``, which the factor can only
         explain by turning the sonde by as much (docs/live-smoother.md). The batch's
         vectorised magnetometer block carries the same Jacobian.
+    imu_gravity_gradient : bool
+        In the batch, the IMU factors evaluate gravity at the current estimate of each
+        interval's mid position with its position Jacobian
+        (:mod:`~inswind.estimators.fgo.imu_gravity`): a horizontal position error ``dp``
+        tilts gravity by ``dp / R``, the Schuler feedback ``g / R`` that bounds an INS's
+        horizontal errors over the 84-minute Schuler period. Without it gravity is a
+        constant of each interval between refreshes and the horizontal channel has no
+        such feedback: a navigation-grade hour then reports ~3x the bound's sigma
+        (docs/fgo-error-model.md, "Navigation grade against its bound"). The live
+        fixed-lag smoother keeps gravity at the estimate (its window is 1-2 % of the
+        Schuler period).
     field_model : {"wmm", "launch_site"}
         ``wmm``: WMM2025 at the estimated position (real flights). ``launch_site``: the
         launch-site WMM field held constant in the local-level frame at the sonde,
@@ -190,6 +201,7 @@ class GraphConfig:
     estimate_mag_axis_error: bool = False
     estimate_field_error: bool = True
     mag_field_gradient: bool = True
+    imu_gravity_gradient: bool = True
     field_model: Literal["wmm", "launch_site"] = "wmm"
     baro_factor: Literal["linearised", "exact"] = "linearised"
     geopotential_model: fac.GeopotentialModel = "ussa76"
@@ -202,6 +214,9 @@ class GraphConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.keyframe_rate_hz <= 1.0:
             raise ValueError("keyframe_rate_hz must be in (0, 1] (frames are 1 Hz)")
+        if not isinstance(self.imu_gravity_gradient, bool):
+            raise ValueError(f"imu_gravity_gradient must be a bool, got "
+                             f"{self.imu_gravity_gradient!r}")
         if self.field_model not in ("wmm", "launch_site"):
             raise ValueError(f"field_model must be 'wmm' or 'launch_site', got "
                              f"{self.field_model!r}")

@@ -15,8 +15,10 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from inswind.estimators.fgo.mag_block import SplitGraph
-from inswind.estimators.fgo.solver.levenberg_marquardt import keyframe_dissection_ordering
+from inswind.estimators.fgo.solver.levenberg_marquardt import (
+    NonlinearSystem,
+    keyframe_dissection_ordering,
+)
 
 __all__ = ["ConsistentMarginals", "JointJob", "QrMarginals", "covariance_from_factor"]
 
@@ -68,7 +70,7 @@ class QrMarginals:
     matrix's largest entry.
     """
 
-    def __init__(self, graph: gtsam.NonlinearFactorGraph | SplitGraph,
+    def __init__(self, graph: NonlinearSystem,
                  values: gtsam.Values, ordering: gtsam.Ordering | None = None) -> None:
         """``ordering``: the elimination order if already made for these keys (default:
         :func:`keyframe_dissection_ordering` of ``values``)."""

@@ -1,0 +1,196 @@
+"""The IMU factors with gravity's position dependence (the Schuler coupling), for the batch.
+
+Each keyframe interval's ``ImuFactor`` integrates a constant gravity ``g_0 = g_t(p_bar_0)``,
+the normal gravity resolved in the tangent frame ``t`` at the builder's (or the last
+refresh's) estimate of the interval's mid position (:class:`~inswind.estimators.fgo.
+builder.GraphBuilder`). With ``g_0`` a constant, the horizontal position has no path back
+into the velocity: a position error does not tilt gravity, the horizontal channel has no
+Schuler feedback and an accelerometer-bias or tilt error grows the velocity error as
+``g dtheta t`` instead of oscillating with the Schuler period ``2 pi sqrt(R / g)`` (84 min)
+at ``g dtheta / omega_s`` ([Groves] section 14.2.4, the ``g / R`` terms). Over a one-hour
+flight that is up to ~5x the velocity error of the coupled model; the linear-covariance
+bound (:mod:`inswind.estimators.bound`) has the coupling through its transport-rate term.
+
+:class:`ImuGravityBlock` evaluates the same factors with ``g = g_t(p_bar)`` at the current
+mid position ``p_bar = p_i + v_i dt / 2`` (the point :meth:`~inswind.estimators.fgo.batch.
+BatchEngine._refresh` uses) and adds its Jacobian. Gravity enters GTSAM's prediction
+additively, ``p_pred = ... + g dt^2 / 2``, ``v_pred = ... + g dt``, and the residual
+``(R_pred^T (p_j - p_pred), R_pred^T (v_j - v_pred))`` is linear in ``p_pred, v_pred``,
+so with ``dg = g_t(p_bar) - g_0`` the residual is exactly::
+
+    e(g) = e(g_0) + E dg,        E = de / dg = D_p dt^2 / 2 + D_v dt,
+
+``D_p = de / dp_pred``, ``D_v = de / dv_pred``. Both follow from GTSAM's own (whitened)
+Jacobians of the native factor: ``p_i`` enters ``p_pred`` with the identity, so the pose-i
+translation block is ``A_ti = D_p C_tb,i`` (Pose3 moves ``p`` by ``C_tb dp_b``), and the
+velocity-i block is ``A_vi = D_p (I dt - W dt^2) + D_v (I - 2 W dt)`` with ``W =
+[omega_ie x]`` (GTSAM's first-order Coriolis terms), so
+``D_v = (A_vi - D_p (I dt - W dt^2)) (I - 2 W dt)^-1``. With ``G = d g_t / d p_t`` (central
+differences, 10 m, at the block's construction; it changes by under 1e-3 of itself over
+10 km) the whitened linear factor becomes::
+
+    A_ti += E G C_tb,i,   A_vi += E G dt / 2,   b -= E dg
+
+and the error ``|e(g_0) + E dg|^2 / 2``. :class:`BlockGraph` joins the block (and the
+magnetometer block) to the rest of the graph behind ``linearize`` / ``error``.
+
+Simplification: the gravity gradient's own variation within an interval, and gravity's
+Jacobian in ``v_i`` beyond the mid point's ``dt / 2`` (both below 1e-9 of ``g``).
+
+References: [Groves] ch. 14.2; GTSAM ``PreintegrationBase::computeErrorAndJacobians``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Protocol
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from inswind.models import earth
+
+__all__ = ["ImuGravityBlock", "BlockGraph", "FactorBlock", "gravity_gradient_t"]
+
+FloatArray = NDArray[np.float64]
+_GRAD_STEP_M = 10.0
+
+
+def _skew(v: FloatArray) -> FloatArray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def gravity_gradient_t(p_t: FloatArray, lat0_rad: float, lon0_rad: float, h0_m: float,
+                       step_m: float = _GRAD_STEP_M) -> FloatArray:
+    """``d g_t / d p_t`` (n, 3, 3), s^-2, at tangent-frame points ``p_t`` (n, 3) by
+    central differences of :func:`inswind.models.earth.gravity_t` (horizontal entries
+    ``-g / R`` = -1.54e-6 s^-2, vertical ``+2 g / R``)."""
+    p = np.atleast_2d(np.asarray(p_t, dtype=float))
+    out = np.empty((p.shape[0], 3, 3))
+    for j in range(3):
+        d = np.zeros(3)
+        d[j] = step_m
+        gp = earth.gravity_t(p + d, lat0_rad, lon0_rad, h0_m)
+        gm = earth.gravity_t(p - d, lat0_rad, lon0_rad, h0_m)
+        out[:, :, j] = (gp - gm) / (2.0 * step_m)
+    return out
+
+
+class ImuGravityBlock:
+    """``ImuFactor`` s (keys ``x_i, v_i, x_j, v_j, b_j``) with gravity at the current mid
+    position and its position Jacobian (module docstring).
+
+    Parameters
+    ----------
+    factors : the native factors.
+    g0_t : (n, 3) the gravity each one integrates (its ``PreintegrationParams.n_gravity``).
+    dt_s : (n,) keyframe interval (s), the ``dt`` of ``p_bar = p_i + v_i dt / 2``.
+    origin : (lat0_rad, lon0_rad, h0_m) of the tangent frame.
+    omega_ie_t : Earth rate in ``t`` (rad/s), the factors' ``omegaCoriolis``.
+    values : the estimate at which ``G`` is evaluated.
+    """
+
+    def __init__(self, factors: Sequence[gtsam.ImuFactor], g0_t: FloatArray,
+                 dt_s: Sequence[float],
+                 origin: tuple[float, float, float], omega_ie_t: FloatArray,
+                 values: gtsam.Values) -> None:
+        if not factors:
+            raise ValueError("ImuGravityBlock needs at least one factor")
+        self.graph = gtsam.NonlinearFactorGraph()
+        for f in factors:
+            self.graph.add(f)
+        self.keys = np.array([[int(k) for k in f.keys()] for f in factors], dtype=np.int64)
+        self.dt = np.asarray(dt_s, dtype=float)
+        self.g0 = np.asarray(g0_t, dtype=float).reshape(len(factors), 3)
+        self.origin = origin
+        W = _skew(np.asarray(omega_ie_t, dtype=float))
+        eye = np.eye(3)
+        dt = self.dt[:, None, None]
+        self._dp_dvi = eye * dt - W * dt**2                       # d p_pred / d v_i
+        self._dv_dvi_inv = np.linalg.inv(eye - 2.0 * W * dt)      # (d v_pred / d v_i)^-1
+        _, p_bar = self._state(values)
+        self.G = gravity_gradient_t(p_bar, *origin)
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def _state(self, values: gtsam.Values) -> tuple[FloatArray, FloatArray]:
+        """Rotations ``C_tb,i`` (n, 3, 3) and mid positions ``p_bar`` (n, 3)."""
+        poses = [values.atPose3(int(k)) for k in self.keys[:, 0]]
+        R = np.array([x.rotation().matrix() for x in poses])
+        p = np.array([x.translation() for x in poses], dtype=float)
+        v = np.array([values.atVector(int(k)) for k in self.keys[:, 1]], dtype=float)
+        return R, p + 0.5 * self.dt[:, None] * v
+
+    def _linear(self, values: gtsam.Values, modify: bool
+                ) -> tuple[list[gtsam.JacobianFactor], FloatArray]:
+        """The native linearisation, made the coupled one in place when ``modify``, and
+        each factor's coupled error."""
+        lin = self.graph.linearize(values)
+        n = len(self)
+        # lin.at gives the GaussianFactor base: copied as the JacobianFactor it is
+        # (~10 us each), whose getA / getb are writable views
+        jfs = [gtsam.JacobianFactor(lin.at(i)) for i in range(n)]
+        A = np.array([f.getA() for f in jfs])             # (n, 9, 24), whitened
+        b = np.array([f.getb() for f in jfs])             # (n, 9) = -whitened error
+        R, p_bar = self._state(values)
+        dg = earth.gravity_t(p_bar, *self.origin) - self.g0
+        A_ti, A_vi = A[:, :, 3:6], A[:, :, 6:9]
+        D_p = np.einsum("nij,nkj->nik", A_ti, R)          # A_ti C_tb^T
+        D_v = np.einsum("nij,njk->nik", A_vi - np.einsum("nij,njk->nik", D_p, self._dp_dvi),
+                        self._dv_dvi_inv)
+        dt = self.dt[:, None, None]
+        E = D_p * (0.5 * dt**2) + D_v * dt                # whitened d e / d g
+        b_new = b - np.einsum("nij,nj->ni", E, dg)
+        if modify:
+            EG = np.einsum("nij,njk->nik", E, self.G)
+            dA_t = np.einsum("nij,njk->nik", EG, R)
+            dA_v = EG * (0.5 * dt)
+            for i, f in enumerate(jfs):
+                Ai = f.getA()
+                Ai[:, 3:6] += dA_t[i]
+                Ai[:, 6:9] += dA_v[i]
+                f.getb()[:] = b_new[i]
+        return jfs, 0.5 * np.einsum("ni,ni->n", b_new, b_new)
+
+    def error(self, values: gtsam.Values) -> float:
+        """Sum of the coupled factors' errors ``|e|^2 / 2``."""
+        return float(self._linear(values, modify=False)[1].sum())
+
+    def linearize_into(self, lin: gtsam.GaussianFactorGraph, values: gtsam.Values) -> None:
+        """Append the coupled whitened Jacobian factors at ``values`` to ``lin``."""
+        jfs, _ = self._linear(values, modify=True)
+        for f in jfs:
+            lin.add(f)
+
+
+class FactorBlock(Protocol):
+    """Factors evaluated together: :class:`ImuGravityBlock`, :class:`~inswind.estimators.
+    fgo.mag_block.MagnetometerBlock`."""
+
+    def linearize_into(self, lin: gtsam.GaussianFactorGraph, values: gtsam.Values
+                       ) -> None: ...
+
+    def error(self, values: gtsam.Values) -> float: ...
+
+
+class BlockGraph:
+    """A nonlinear graph ``rest`` plus vectorised blocks (each with ``linearize_into`` and
+    ``error``), behind the ``linearize`` / ``error`` calls of the batch solver and the
+    marginals."""
+
+    def __init__(self, rest: gtsam.NonlinearFactorGraph, blocks: Sequence[FactorBlock]
+                 ) -> None:
+        self.rest = rest
+        self.blocks = list(blocks)
+
+    def linearize(self, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        lin = self.rest.linearize(values)
+        for blk in self.blocks:
+            blk.linearize_into(lin, values)
+        return lin
+
+    def error(self, values: gtsam.Values) -> float:
+        return float(self.rest.error(values)) + sum(
+            float(blk.error(values)) for blk in self.blocks)
