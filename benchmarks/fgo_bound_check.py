@@ -12,9 +12,10 @@ calibration per seed, runs the factor graph in ``--mode`` with the same preset a
 calibration (``--est-calibration`` overrides what the estimator assumes), and prints, per
 time T in ``--times`` (s after the detected launch), the RMS over seeds and over the layers
 whose mid-time lies within ``--window`` s of T of the east and north layer-wind errors
-against the air (one number: per component), and their mean reported sigma; then the
-fraction of all layers whose error lies inside the 95 % ellipse (NEES < 5.991), and the
-first layer's east/north error. Seeds run in ``--jobs`` processes (default 1).
+against the air (one number: per component), their RMS reported sigma and the fraction
+of those layers whose error lies inside the 95 % ellipse (NEES < 5.991); then that
+fraction over all layers, and the first layer's east/north error. Seeds run in
+``--jobs`` processes (default 1).
 ``--set KEY=VALUE`` overrides a ``FactorGraphConfig`` option by its dotted path
 (``live.lag_s``; JSON value). ``--zero
 TRIAD.FIELD,...`` sets datasheet fields of the *simulated* sensors to zero (the estimator
@@ -142,8 +143,9 @@ def main() -> None:
         e = allr[sel]
         rms = float(np.sqrt(np.mean(np.concatenate([e[:, 1], e[:, 2]]) ** 2)))
         sig = float(np.sqrt(np.mean(np.concatenate([e[:, 3], e[:, 4]]) ** 2)))
+        cov_t = float(np.mean((e[:, 1] / e[:, 3]) ** 2 + (e[:, 2] / e[:, 4]) ** 2 < 5.991))
         print(f"  t {T:5.0f} s: RMS per-component error {rms:8.3f} m/s, RMS sigma "
-              f"{sig:8.3f} m/s ({int(sel.sum())} layers)")
+              f"{sig:8.3f} m/s, 95 % coverage {cov_t:.2f} ({int(sel.sum())} layers)")
     nees = (allr[:, 1] / allr[:, 3]) ** 2 + (allr[:, 2] / allr[:, 4]) ** 2
     print(f"  pooled: {len(allr)} layers, 95 % coverage {np.mean(nees < 5.991):.2f}, "
           f"median NEES {np.median(nees):.2f}")

@@ -23,7 +23,8 @@ OMEGA_T = np.asarray(earth.omega_ie_n(LAT0), dtype=float)
 DT = 1.0
 
 
-def _pim(g_t: np.ndarray, rng: np.random.Generator) -> gtsam.PreintegratedImuMeasurements:
+def _pim(g_t: np.ndarray, rng: np.random.Generator
+         ) -> tuple[gtsam.PreintegratedImuMeasurements, gtsam.PreintegrationParams]:
     p = gtsam.PreintegrationParams.MakeSharedU(float(np.linalg.norm(g_t)))
     p.n_gravity = np.asarray(g_t, dtype=float)
     p.setOmegaCoriolis(OMEGA_T)
@@ -35,7 +36,7 @@ def _pim(g_t: np.ndarray, rng: np.random.Generator) -> gtsam.PreintegratedImuMea
     for _ in range(100):
         pim.integrateMeasurement(acc + rng.normal(0, 0.05, 3),
                                  np.array([0.0, 0.0, 0.3]) + rng.normal(0, 1e-3, 3), DT / 100)
-    return pim
+    return pim, p
 
 
 def _case(rng: np.random.Generator, shift_m: np.ndarray):
@@ -44,7 +45,7 @@ def _case(rng: np.random.Generator, shift_m: np.ndarray):
     v_i = np.array([25.0, 3.0, 5.0])
     p_bar0 = p_i0 + 0.5 * DT * v_i
     g0 = earth.gravity_t(p_bar0, LAT0, LON0, H0)
-    pim = _pim(g0, rng)
+    pim, prm = _pim(g0, rng)
     keys = [gtsam.symbol("x", 0), gtsam.symbol("v", 0), gtsam.symbol("x", 1),
             gtsam.symbol("v", 1), gtsam.symbol("b", 1)]
     f = gtsam.ImuFactor(*keys, pim)
@@ -58,7 +59,7 @@ def _case(rng: np.random.Generator, shift_m: np.ndarray):
     vals.insert(keys[3], v_i + np.array([0.2, 0.1, -0.05]))
     vals.insert(keys[4], gtsam.imuBias.ConstantBias(np.array([1e-3, 0, 0]),
                                                     np.array([0, 1e-5, 0])))
-    return keys, f, pim, g0, vals
+    return keys, f, pim, prm, vals
 
 
 def _remade_error(pim_from: gtsam.PreintegratedImuMeasurements, keys, vals, rng_seed: int
@@ -67,23 +68,24 @@ def _remade_error(pim_from: gtsam.PreintegratedImuMeasurements, keys, vals, rng_
     p_i = np.asarray(vals.atPose3(keys[0]).translation())
     v_i = vals.atVector(keys[1])
     g = earth.gravity_t(p_i + 0.5 * DT * v_i, LAT0, LON0, H0)
-    f = gtsam.ImuFactor(*keys, _pim(g, np.random.default_rng(rng_seed)))
+    f = gtsam.ImuFactor(*keys, _pim(g, np.random.default_rng(rng_seed))[0])
     return float(f.error(vals))
 
 
 @pytest.mark.parametrize("shift", [[0.0, 0.0, 0.0], [3000.0, -2000.0, 150.0]])
 def test_coupled_error_equals_the_factor_remade_with_gravity_at_the_mid_position(shift):
-    keys, f, pim, g0, vals = _case(np.random.default_rng(3), np.array(shift))
-    blk = ImuGravityBlock([f], g0[None], [DT], (LAT0, LON0, H0), OMEGA_T, vals)
+    keys, f, pim, prm, vals = _case(np.random.default_rng(3), np.array(shift))
+    native = float(f.error(vals))  # before the block sets the factor's gravity
+    blk = ImuGravityBlock([f], [prm], [DT], (LAT0, LON0, H0), OMEGA_T, vals)
     ref = _remade_error(pim, keys, vals, 3)
     assert blk.error(vals) == pytest.approx(ref, rel=1e-6, abs=1e-9)
     if shift[0]:  # 3 km moves gravity by ~5 mm/s^2: the native factor is far off
-        assert abs(float(f.error(vals)) - ref) > 100 * abs(blk.error(vals) - ref)
+        assert abs(native - ref) > 100 * abs(blk.error(vals) - ref)
 
 
 def test_coupled_jacobian_matches_numerical_derivatives_of_the_remade_factor():
-    keys, f, pim, g0, vals = _case(np.random.default_rng(5), np.array([2000.0, 1000.0, 0.0]))
-    blk = ImuGravityBlock([f], g0[None], [DT], (LAT0, LON0, H0), OMEGA_T, vals)
+    keys, f, pim, prm, vals = _case(np.random.default_rng(5), np.array([2000.0, 1000.0, 0.0]))
+    blk = ImuGravityBlock([f], [prm], [DT], (LAT0, LON0, H0), OMEGA_T, vals)
     lin = gtsam.GaussianFactorGraph()
     blk.linearize_into(lin, vals)
     A, b = lin.at(0).jacobian()
@@ -124,8 +126,8 @@ def test_horizontal_position_error_pulls_the_velocity_as_a_schuler_pendulum():
     assert G[1, 1] == pytest.approx(-g / R, rel=5e-3)
     assert G[2, 2] == pytest.approx(2 * g / R, rel=1e-2)
     assert 2 * math.pi / math.sqrt(-G[0, 0]) / 60 == pytest.approx(84.4, abs=0.5)
-    keys, f, pim, g0, vals = _case(np.random.default_rng(1), np.zeros(3))
-    blk = ImuGravityBlock([f], g0[None], [DT], (LAT0, LON0, H0), OMEGA_T, vals)
+    keys, f, pim, prm, vals = _case(np.random.default_rng(1), np.zeros(3))
+    blk = ImuGravityBlock([f], [prm], [DT], (LAT0, LON0, H0), OMEGA_T, vals)
     lin = gtsam.GaussianFactorGraph()
     blk.linearize_into(lin, vals)
     A_c = lin.at(0).jacobian()[0]
@@ -145,8 +147,8 @@ def test_horizontal_position_error_pulls_the_velocity_as_a_schuler_pendulum():
 
 
 def test_block_graph_sums_its_parts():
-    keys, f, pim, g0, vals = _case(np.random.default_rng(2), np.array([500.0, 0.0, 0.0]))
-    blk = ImuGravityBlock([f], g0[None], [DT], (LAT0, LON0, H0), OMEGA_T, vals)
+    keys, f, pim, prm, vals = _case(np.random.default_rng(2), np.array([500.0, 0.0, 0.0]))
+    blk = ImuGravityBlock([f], [prm], [DT], (LAT0, LON0, H0), OMEGA_T, vals)
     rest = gtsam.NonlinearFactorGraph()
     rest.add(gtsam.PriorFactorVector(keys[1], np.zeros(3),
                                      gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
@@ -173,16 +175,20 @@ def _static_ins_velocity_sigma(t_end_s: float, coupled: bool, step_s: float = 10
     from inswind.estimators.fgo.solver.marginals import QrMarginals
 
     g_t = earth.gravity_t(np.zeros(3), LAT0, LON0, H0)
-    p = gtsam.PreintegrationParams.MakeSharedU(float(np.linalg.norm(g_t)))
-    p.n_gravity = g_t
-    p.setOmegaCoriolis(np.zeros(3))
-    p.setAccelerometerCovariance(np.eye(3) * 1e-12)
-    p.setGyroscopeCovariance(np.eye(3) * 1e-18)
-    p.setIntegrationCovariance(np.eye(3) * 1e-12)
+
+    def params() -> gtsam.PreintegrationParams:  # one per interval, as the builder's
+        p = gtsam.PreintegrationParams.MakeSharedU(float(np.linalg.norm(g_t)))
+        p.n_gravity = g_t
+        p.setOmegaCoriolis(np.zeros(3))
+        p.setAccelerometerCovariance(np.eye(3) * 1e-12)
+        p.setGyroscopeCovariance(np.eye(3) * 1e-18)
+        p.setIntegrationCovariance(np.eye(3) * 1e-12)
+        return p
+
     n = int(round(t_end_s / step_s))
     X, V = (lambda i: gtsam.symbol("x", i)), (lambda i: gtsam.symbol("v", i))
     B = gtsam.symbol("c", 0)
-    graph, vals, imus = gtsam.NonlinearFactorGraph(), gtsam.Values(), []
+    graph, vals, imus, prms = gtsam.NonlinearFactorGraph(), gtsam.Values(), [], []
     for i in range(n + 1):
         vals.insert(X(i), gtsam.Pose3())
         vals.insert(V(i), np.zeros(3))
@@ -195,7 +201,8 @@ def _static_ins_velocity_sigma(t_end_s: float, coupled: bool, step_s: float = 10
                                             gtsam.noiseModel.Diagonal.Sigmas(np.array(
                                                 [SIGMA_B] * 3 + [1e-12] * 3))))
     for i in range(n):
-        pim = gtsam.PreintegratedImuMeasurements(p, gtsam.imuBias.ConstantBias())
+        prms.append(params())
+        pim = gtsam.PreintegratedImuMeasurements(prms[-1], gtsam.imuBias.ConstantBias())
         for _ in range(10):  # at rest: the specific force is -g
             pim.integrateMeasurement(-g_t, np.zeros(3), step_s / 10)
         f = gtsam.ImuFactor(X(i), V(i), X(i + 1), V(i + 1), B, pim)
@@ -204,8 +211,8 @@ def _static_ins_velocity_sigma(t_end_s: float, coupled: bool, step_s: float = 10
             graph.add(f)
     system: object = graph
     if coupled:
-        blk = ImuGravityBlock(imus, np.tile(g_t, (n, 1)), [step_s] * n, (LAT0, LON0, H0),
-                              np.zeros(3), vals)
+        blk = ImuGravityBlock(imus, prms, [step_s] * n, (LAT0, LON0, H0), np.zeros(3),
+                              vals)
         system = BlockGraph(graph, [blk])
     marg = QrMarginals(system, vals)  # type: ignore[arg-type]
     return float(math.sqrt(marg.joint([V(n)])[0, 0]))

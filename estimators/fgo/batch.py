@@ -235,16 +235,16 @@ class BatchEngine:
         est = self.result if self.result is not None else self._estimate
         if est is None or not self.imu_index or self.b.origin is None:
             return None
-        factors, g0, dts, gidx = [], [], [], []
+        factors, params, dts, gidx = [], [], [], []
         for k, gi in sorted(self.imu_index.items()):
-            f, params = self.imu[k]
+            f, prm = self.imu[k]
             prev, kf = self.kfs[k - 1], self.kfs[k]
             factors.append(f)
-            g0.append(np.asarray(params.n_gravity, dtype=float))
+            params.append(prm)
             dts.append(kf.t_s - prev.t_s)
             gidx.append(gi)
         o = self.b.origin
-        blk = ImuGravityBlock(factors, np.array(g0), dts, (o.lat0_rad, o.lon0_rad, o.h0_m),
+        blk = ImuGravityBlock(factors, params, dts, (o.lat0_rad, o.lon0_rad, o.h0_m),
                               np.asarray(earth.omega_ie_n(o.lat0_rad), dtype=float), est)
         return blk, gidx
 

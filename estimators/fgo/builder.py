@@ -58,13 +58,14 @@ Factors
   (``= omega_ie_n(lat0)``, constant because ``t`` is Earth-fixed). GTSAM's constant-gravity
   preintegration with one gravity vector would be wrong by the tilt of the tangent plane,
   ~0.9 deg per 100 km of drift, i.e. 0.15 m/s^2 of horizontal gravity.
-  *Approximation (stated):* gravity is evaluated at the estimate and its Jacobian with
-  respect to position is ignored. That Jacobian is the Schuler coupling, ``g/R`` =
+  Gravity's Jacobian with respect to position is the Schuler coupling, ``g/R`` =
   1.54e-6 s^-2 per metre of horizontal position error: a 1 km position error tilts gravity
   by 0.16 mrad, i.e. 1.5 mm/s^2, which integrates to 0.9 m/s over 10 minutes if the
-  position error persisted that long. The batch solver re-evaluates gravity at its
-  solution and solves again (``batch.refresh_passes``), which removes it to first order;
-  the live smoother evaluates it at the latest smoothed estimate. The centrifugal term is
+  position error persisted that long. The batch evaluates these factors with gravity at
+  its current estimate and that Jacobian (``graph.imu_gravity_gradient``,
+  :mod:`~inswind.estimators.fgo.imu_gravity`). *Approximation (stated):* the live
+  smoother evaluates gravity at the latest smoothed estimate and ignores the Jacobian
+  (its window is 1-2 % of the 84-minute Schuler period). The centrifugal term is
   inside normal gravity, so GTSAM's second-order Coriolis option stays off.
 * **Pressure height** (:func:`~inswind.estimators.fgo.factors.pressure_height_error`): the
   hypsometric height from the station (measured temperature; standard atmosphere where

@@ -31,8 +31,9 @@ differences, 10 m, at the block's construction; it changes by under 1e-3 of itse
 
     A_ti += E G C_tb,i,   A_vi += E G dt / 2,   b -= E dg
 
-and the error ``|e(g_0) + E dg|^2 / 2``. :class:`BlockGraph` joins the block (and the
-magnetometer block) to the rest of the graph behind ``linearize`` / ``error``.
+and the error ``|e(g_0) + E dg|^2 / 2``. The block evaluates it with ``g_0`` set to
+``g_t(p_bar)`` itself (``dg = 0``), so only ``A`` changes. :class:`BlockGraph` joins the
+block (and the magnetometer block) to the rest of the graph behind ``linearize`` / ``error``.
 
 Simplification: the gravity gradient's own variation within an interval, and gravity's
 Jacobian in ``v_i`` beyond the mid point's ``dt / 2`` (both below 1e-9 of ``g``).
@@ -81,28 +82,34 @@ class ImuGravityBlock:
     """``ImuFactor`` s (keys ``x_i, v_i, x_j, v_j, b_j``) with gravity at the current mid
     position and its position Jacobian (module docstring).
 
+    Each evaluation first sets every factor's ``PreintegrationParams.n_gravity`` (its own
+    object, shared with the factor) to ``g_t(p_bar)`` at the values it is given, so
+    GTSAM's native error and linearisation are those of ``g(p_bar)`` (``dg = 0``), and
+    then adds ``E G`` to the linearisation. The params are left at the last values
+    evaluated (what :meth:`~inswind.estimators.fgo.batch.BatchEngine._refresh` sets).
+
     Parameters
     ----------
     factors : the native factors.
-    g0_t : (n, 3) the gravity each one integrates (its ``PreintegrationParams.n_gravity``).
+    params : each factor's ``PreintegrationParams`` (the object it was made with).
     dt_s : (n,) keyframe interval (s), the ``dt`` of ``p_bar = p_i + v_i dt / 2``.
     origin : (lat0_rad, lon0_rad, h0_m) of the tangent frame.
     omega_ie_t : Earth rate in ``t`` (rad/s), the factors' ``omegaCoriolis``.
     values : the estimate at which ``G`` is evaluated.
     """
 
-    def __init__(self, factors: Sequence[gtsam.ImuFactor], g0_t: FloatArray,
-                 dt_s: Sequence[float],
+    def __init__(self, factors: Sequence[gtsam.ImuFactor],
+                 params: Sequence[gtsam.PreintegrationParams], dt_s: Sequence[float],
                  origin: tuple[float, float, float], omega_ie_t: FloatArray,
                  values: gtsam.Values) -> None:
-        if not factors:
-            raise ValueError("ImuGravityBlock needs at least one factor")
+        if not factors or len(params) != len(factors) or len(dt_s) != len(factors):
+            raise ValueError("ImuGravityBlock needs factors with one params and dt each")
         self.graph = gtsam.NonlinearFactorGraph()
         for f in factors:
             self.graph.add(f)
+        self.params = list(params)
         self.keys = np.array([[int(k) for k in f.keys()] for f in factors], dtype=np.int64)
         self.dt = np.asarray(dt_s, dtype=float)
-        self.g0 = np.asarray(g0_t, dtype=float).reshape(len(factors), 3)
         self.origin = origin
         W = _skew(np.asarray(omega_ie_t, dtype=float))
         eye = np.eye(3)
@@ -123,45 +130,35 @@ class ImuGravityBlock:
         v = np.array([values.atVector(int(k)) for k in self.keys[:, 1]], dtype=float)
         return R, p + 0.5 * self.dt[:, None] * v
 
-    def _linear(self, values: gtsam.Values, modify: bool
-                ) -> tuple[list[gtsam.JacobianFactor], FloatArray]:
-        """The native linearisation, made the coupled one in place when ``modify``, and
-        each factor's coupled error."""
-        lin = self.graph.linearize(values)
-        n = len(self)
-        # lin.at gives the GaussianFactor base: copied as the JacobianFactor it is
-        # (~10 us each), whose getA / getb are writable views
-        jfs = [gtsam.JacobianFactor(lin.at(i)) for i in range(n)]
-        A = np.array([f.getA() for f in jfs])             # (n, 9, 24), whitened
-        b = np.array([f.getb() for f in jfs])             # (n, 9) = -whitened error
+    def _set_gravity(self, values: gtsam.Values) -> FloatArray:
+        """Every factor's gravity at its mid position in ``values``; the rotations."""
         R, p_bar = self._state(values)
-        dg = earth.gravity_t(p_bar, *self.origin) - self.g0
-        A_ti, A_vi = A[:, :, 3:6], A[:, :, 6:9]
-        D_p = np.einsum("nij,nkj->nik", A_ti, R)          # A_ti C_tb^T
-        D_v = np.einsum("nij,njk->nik", A_vi - np.einsum("nij,njk->nik", D_p, self._dp_dvi),
-                        self._dv_dvi_inv)
-        dt = self.dt[:, None, None]
-        E = D_p * (0.5 * dt**2) + D_v * dt                # whitened d e / d g
-        b_new = b - np.einsum("nij,nj->ni", E, dg)
-        if modify:
-            EG = np.einsum("nij,njk->nik", E, self.G)
-            dA_t = np.einsum("nij,njk->nik", EG, R)
-            dA_v = EG * (0.5 * dt)
-            for i, f in enumerate(jfs):
-                Ai = f.getA()
-                Ai[:, 3:6] += dA_t[i]
-                Ai[:, 6:9] += dA_v[i]
-                f.getb()[:] = b_new[i]
-        return jfs, 0.5 * np.einsum("ni,ni->n", b_new, b_new)
+        g = earth.gravity_t(p_bar, *self.origin)
+        for prm, g_i in zip(self.params, g, strict=True):
+            prm.n_gravity = g_i
+        return R
 
     def error(self, values: gtsam.Values) -> float:
-        """Sum of the coupled factors' errors ``|e|^2 / 2``."""
-        return float(self._linear(values, modify=False)[1].sum())
+        """Sum of the factors' errors with gravity at their mid positions."""
+        self._set_gravity(values)
+        return float(self.graph.error(values))
 
     def linearize_into(self, lin: gtsam.GaussianFactorGraph, values: gtsam.Values) -> None:
         """Append the coupled whitened Jacobian factors at ``values`` to ``lin``."""
-        jfs, _ = self._linear(values, modify=True)
-        for f in jfs:
+        R = self._set_gravity(values)
+        native = self.graph.linearize(values)
+        # native.at gives the GaussianFactor base: copied as the JacobianFactor it is
+        # (~10 us each), whose getA / getb are writable views
+        jfs = [gtsam.JacobianFactor(native.at(i)) for i in range(len(self))]
+        A = np.array([f.getA()[:, 3:9] for f in jfs])      # (n, 9, 6): x_i trans, v_i
+        A_ti, A_vi = A[:, :, 0:3], A[:, :, 3:6]
+        D_p = A_ti @ np.transpose(R, (0, 2, 1))            # A_ti C_tb^T
+        D_v = (A_vi - D_p @ self._dp_dvi) @ self._dv_dvi_inv
+        dt = self.dt[:, None, None]
+        EG = (D_p * (0.5 * dt**2) + D_v * dt) @ self.G
+        dA = np.concatenate([EG @ R, EG * (0.5 * dt)], axis=2)
+        for f, d in zip(jfs, dA, strict=True):
+            f.getA()[:, 3:9] += d
             lin.add(f)
 
 
