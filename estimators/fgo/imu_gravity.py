@@ -111,6 +111,10 @@ class ImuGravityBlock:
         self.keys = np.array([[int(k) for k in f.keys()] for f in factors], dtype=np.int64)
         self.dt = np.asarray(dt_s, dtype=float)
         self.origin = origin
+        v_chr = {int(k) >> 56 for k in self.keys[:, 1]}
+        if len(v_keys_chr := v_chr) != 1:
+            raise ValueError("ImuGravityBlock: the velocity keys must share one symbol")
+        self._v_chr = np.uint64(v_keys_chr.pop())
         W = _skew(np.asarray(omega_ie_t, dtype=float))
         eye = np.eye(3)
         dt = self.dt[:, None, None]
@@ -123,12 +127,22 @@ class ImuGravityBlock:
         return len(self.keys)
 
     def _state(self, values: gtsam.Values) -> tuple[FloatArray, FloatArray]:
-        """Rotations ``C_tb,i`` (n, 3, 3) and mid positions ``p_bar`` (n, 3)."""
-        poses = [values.atPose3(int(k)) for k in self.keys[:, 0]]
-        R = np.array([x.rotation().matrix() for x in poses])
-        p = np.array([x.translation() for x in poses], dtype=float)
-        v = np.array([values.atVector(int(k)) for k in self.keys[:, 1]], dtype=float)
-        return R, p + 0.5 * self.dt[:, None] * v
+        """Rotations ``C_tb,i`` (n, 3, 3) and mid positions ``p_bar`` (n, 3), read with
+        GTSAM's bulk extractors (rows in key order; one call instead of one per key)."""
+        poses = gtsam.utilities.allPose3s(values)
+        pose_keys = np.array(poses.keys(), dtype=np.uint64)
+        rows = gtsam.utilities.extractPose3(poses)                 # (m, 12): R row-major, t
+        ip = np.searchsorted(pose_keys, self.keys[:, 0].astype(np.uint64))
+        chr_v = self._v_chr
+        all_keys = np.array(values.keys(), dtype=np.uint64)
+        v_keys = all_keys[(all_keys >> np.uint64(56)) == chr_v]
+        vecs = gtsam.utilities.extractVectors(values, chr(int(chr_v)))
+        iv = np.searchsorted(v_keys, self.keys[:, 1].astype(np.uint64))
+        if not (np.array_equal(pose_keys[ip], self.keys[:, 0].astype(np.uint64))
+                and np.array_equal(v_keys[iv], self.keys[:, 1].astype(np.uint64))):
+            raise KeyError("ImuGravityBlock: a pose or velocity key is missing")
+        R = rows[ip, :9].reshape(-1, 3, 3)
+        return R, rows[ip, 9:12] + 0.5 * self.dt[:, None] * vecs[iv]
 
     def _set_gravity(self, values: gtsam.Values) -> FloatArray:
         """Every factor's gravity at its mid position in ``values``; the rotations."""
