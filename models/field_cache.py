@@ -117,11 +117,16 @@ class FieldCache:
             return np.asarray(earth.C_tn(lat, lon, self._o.lat0_rad, self._o.lon0_rad)
                               ) @ self._b_n0
         x, y, z = p.tolist()
+        return self._b_t_xyz(x, y, z)
+
+    def _b_t_xyz(self, x: float, y: float, z: float) -> FloatArray:
+        """:meth:`b_t` of the WMM lattice at the tangent coordinates ``x, y, z`` (m)."""
         if max(abs(x), abs(y), abs(z)) > self._lattice_m:  # diverged: one direct call
             self.evaluations += 1
             o = self._o
-            return np.asarray(geomagnetic.field_t(p, o.lat0_rad, o.lon0_rad, o.h0_m,
-                                                  self._year), dtype=float)
+            return np.asarray(geomagnetic.field_t(np.array([x, y, z]), o.lat0_rad,
+                                                  o.lon0_rad, o.h0_m, self._year),
+                              dtype=float)
         qx, qy, qz = x / self._cell[0], y / self._cell[1], z / self._cell[2]
         ix, iy, iz = math.floor(qx), math.floor(qy), math.floor(qz)
         fx, fy, fz = qx - ix, qy - iy, qz - iz
@@ -148,8 +153,18 @@ def field_gradient(field: FieldCache, p_t: FloatArray, step_m: float = 5000.0) -
     nT/km) and the field's own spatial gradient (a few nT/km)."""
     p = np.asarray(p_t, dtype=float)
     G = np.empty((3, 3))
-    for i in range(3):
-        d = np.zeros(3)
-        d[i] = step_m
-        G[:, i] = (field.b_t(p + d) - field.b_t(p - d)) / (2.0 * step_m)
+    if field._model == "launch_site":
+        for i in range(3):
+            d = np.zeros(3)
+            d[i] = step_m
+            G[:, i] = (field.b_t(p + d) - field.b_t(p - d)) / (2.0 * step_m)
+        return G
+    # the lattice field at p +- step_m e_i from plain floats: the coordinates are those of
+    # p + d and p - d (the zero components added and subtracted as numpy would)
+    x, y, z = p.tolist()
+    b = field._b_t_xyz
+    h = 2.0 * step_m
+    G[:, 0] = (b(x + step_m, y + 0.0, z + 0.0) - b(x - step_m, y - 0.0, z - 0.0)) / h
+    G[:, 1] = (b(x + 0.0, y + step_m, z + 0.0) - b(x - 0.0, y - step_m, z - 0.0)) / h
+    G[:, 2] = (b(x + 0.0, y + 0.0, z + step_m) - b(x - 0.0, y - 0.0, z - step_m)) / h
     return G

@@ -230,6 +230,16 @@ class GraphBuilder:
         # (FactorGraphConfig.graph.bias_model)
         self.gm_on = bool(config.graph.bias_model != "random_walk"
                           and (self.noise.acc_gm_tau_s > 0.0 or self.noise.gyro_gm_tau_s > 0.0))
+        # constants of the noise model used per keyframe (the preintegration's white-noise
+        # covariances, the bias random walk's PSD and the Gauss-Markov sigma [acc, gyro])
+        n = self.noise
+        self._acc_cov = np.diag(n.acc_psd)
+        self._gyro_cov = np.diag(n.gyro_psd)
+        self._int_cov = np.eye(3) * 1e-10
+        self._rw_psd = np.concatenate([n.acc_bias_rw_psd, n.gyro_bias_rw_psd])
+        self._rw_tc_psd = np.concatenate([n.acc_bias_rw_tempco_psd, n.gyro_bias_rw_tempco_psd])
+        self._gm_sig = np.concatenate([n.acc_gm_sigma, n.gyro_gm_sigma])
+        self._zero_bias: dict[int, gtsam.Values] = {}
 
     # -- public --------------------------------------------------------------------------
     @property
@@ -349,6 +359,12 @@ class GraphBuilder:
         factors.make_bias_evolution_factor`)."""
         tc = self.tempco_on and key_prev is not None
         ph = np.ones(6) if phi is None else np.asarray(phi, dtype=float)
+        zero = None
+        if self.imu_constant_size() and not tc:  # the LinearContainerFactor's bias keys
+            zero = gtsam.Values()
+            zero.insert(self._zero_bias_at(key))
+            if key_prev is not None:
+                zero.insert(self._zero_bias_at(key_prev))
         return fac.make_bias_evolution_factor(
             key_prev, key, np.asarray(f_b) - ph[0] * np.asarray(f_prev_b),
             np.asarray(w_b) - ph[3] * np.asarray(w_prev_b), sigmas,
@@ -357,7 +373,20 @@ class GraphBuilder:
             tempco_key=IMU_TEMPCO_KEY if tc else None, d_temp_k=d_temp_k,
             acc_tc_idx=self.acc_tc_idx, gyro_tc_idx=self.gyro_tc_idx,
             tempco_scale=self.imu_tempco_sigma(), phi=ph,
-            turn_on_scale=self.turn_on_sigma() if self.gm_on else None)
+            turn_on_scale=self.turn_on_sigma() if self.gm_on else None, zero_bias=zero)
+
+    def _zero_bias_at(self, key: int) -> gtsam.Values:
+        """A ``Values`` holding only the zero ``ConstantBias`` at ``key``, kept for the
+        keys of the last bias factor (each bias key is in two consecutive factors)."""
+        v = self._zero_bias.get(key)
+        if v is None:
+            v = gtsam.Values()
+            v.insert(key, constant_bias=gtsam.imuBias.ConstantBias())
+            self._zero_bias = {k: x for k, x in self._zero_bias.items() if k != key}
+            self._zero_bias[key] = v
+            while len(self._zero_bias) > 2:
+                self._zero_bias.pop(next(iter(self._zero_bias)))
+        return v
 
     def imu_constant_size(self) -> int:
         """Length of ``IMU_AXIS_KEY``: the axis-error entries, then (with :attr:`gm_on`)
@@ -411,13 +440,12 @@ class GraphBuilder:
 
     def make_imu_params(self, g_t: FloatArray) -> gtsam.PreintegrationParams:
         """Per-interval preintegration parameters: Z-up, gravity ``g_t``, Earth rate in t."""
-        n = self.noise
         p = gtsam.PreintegrationParams.MakeSharedU(float(np.linalg.norm(g_t)))
         p.n_gravity = np.asarray(g_t, dtype=float)
         p.setOmegaCoriolis(self._omega_ie_t)
-        p.setAccelerometerCovariance(np.diag(n.acc_psd))
-        p.setGyroscopeCovariance(np.diag(n.gyro_psd))
-        p.setIntegrationCovariance(np.eye(3) * 1e-10)
+        p.setAccelerometerCovariance(self._acc_cov)
+        p.setGyroscopeCovariance(self._gyro_cov)
+        p.setIntegrationCovariance(self._int_cov)
         return p
 
     def gravity_t(self, p_t: FloatArray) -> FloatArray:
@@ -588,6 +616,43 @@ class GraphBuilder:
         self._R_acc = R_new
         self._pim.integrateMeasurement(acc, w_eff + b_g, dt)
 
+    def _feed_block(self, acc: FloatArray, omega: FloatArray, dt: float) -> None:
+        """:meth:`_feed` for each row of ``acc``, ``omega`` (n, 3), with the same
+        arithmetic: ``(omega - b_g) dt`` and ``omega_eff + b_g`` are taken for the block
+        at once (element by element the same operations), the rotation chain runs first
+        and the ``n`` ``integrateMeasurement`` calls after it (the chain does not depend
+        on the preintegration), and the loop binds its GTSAM functions once."""
+        pim = self._pim
+        assert pim is not None
+        n = len(acc)
+        b_g = self._bias_g
+        w = omega - b_g
+        w_dt = w * dt
+        expmap, logmap = gtsam.Rot3.Expmap, gtsam.Rot3.Logmap
+        dexp = gtsam.Rot3.ExpmapDerivative
+        sqrt = math.sqrt
+        R = self._R_acc
+        theta = self._theta
+        w_eff = np.empty((n, 3))
+        for j in range(n):
+            R_new = R.compose(expmap(w_dt[j]))
+            th_new = logmap(R_new)
+            if sqrt(th_new.dot(th_new)) < 3.0:
+                w_eff[j] = dexp(theta) @ (th_new - theta) / dt
+                theta = th_new
+            else:  # near pi: the plain Euler step of _feed
+                w_eff[j] = w[j]
+                self.diagnostics["rotation_steps_uncorrected"] = int(
+                    self.diagnostics.get("rotation_steps_uncorrected") or 0) + 1
+                theta = theta + np.asarray(np.linalg.solve(dexp(theta), w[j])) * dt
+            R = R_new
+        self._R_acc = R
+        self._theta = theta
+        w_eff += b_g
+        integrate = pim.integrateMeasurement
+        for j in range(n):
+            integrate(acc[j], w_eff[j], dt)
+
     def _integrate(self, frame: TelemetryFrame) -> None:
         """Add the frame's increments to the open interval's preintegration.
 
@@ -623,12 +688,13 @@ class GraphBuilder:
             self._sum_t += gap_s
             self._params.setAccelerometerCovariance(acc_cov)
             self._params.setGyroscopeCovariance(gyr_cov)
-        dv = np.asarray(imu.dv_b_mps, dtype=float) / dt
-        dth = np.asarray(imu.dtheta_b_rad, dtype=float) / dt
-        for j in range(n):
-            self._feed(dv[j], dth[j], dt)
-        self._sum_dv += np.asarray(imu.dv_b_mps, dtype=float).sum(axis=0)
-        self._sum_dth += np.asarray(imu.dtheta_b_rad, dtype=float).sum(axis=0)
+        dv_b = np.asarray(imu.dv_b_mps, dtype=float)
+        dth_b = np.asarray(imu.dtheta_b_rad, dtype=float)
+        dv = dv_b / dt
+        dth = dth_b / dt
+        self._feed_block(dv, dth, dt)
+        self._sum_dv += dv_b.sum(axis=0)
+        self._sum_dth += dth_b.sum(axis=0)
         self._sum_t += n * dt
         self._last_acc = dv.mean(axis=0)
         self._last_omega = dth.mean(axis=0)
@@ -650,14 +716,12 @@ class GraphBuilder:
         inc.factors.add(imu_factor)
         dt_int = max(self._sum_t, 1e-9)
         f_bar, w_bar = self._sum_dv / dt_int, self._sum_dth / dt_int
-        n = self.noise
-        rw_psd = np.concatenate([n.acc_bias_rw_psd, n.gyro_bias_rw_psd])
+        rw_psd = self._rw_psd
         dt_kf = max(kf.t_s - prev.t_s, 1e-3)
         phi = self.gm_phi(dt_kf)
         d_temp_k: float | FloatArray = 0.0
         if self.tempco_on:
-            tc_psd = np.concatenate([n.acc_bias_rw_tempco_psd, n.gyro_bias_rw_tempco_psd])
-            rw_psd = np.maximum(rw_psd - tc_psd, 1e-16)
+            rw_psd = np.maximum(rw_psd - self._rw_tc_psd, 1e-16)
             # a keyframe interval without a temperature reading keeps the previous mean
             t_bar = (self._sum_temp_k / self._n_temp if self._n_temp
                      else self._mean_temp_prev)
@@ -666,8 +730,7 @@ class GraphBuilder:
         rw = np.sqrt(rw_psd * dt_kf)
         gm = phi < 1.0
         if gm.any():  # exact discretisation: sigma_GM^2 (1 - phi^2)
-            gm_sig = np.concatenate([n.acc_gm_sigma, n.gyro_gm_sigma])
-            rw[gm] = np.maximum(gm_sig[gm] * np.sqrt(1.0 - phi[gm] ** 2),
+            rw[gm] = np.maximum(self._gm_sig[gm] * np.sqrt(1.0 - phi[gm] ** 2),
                                 math.sqrt(1e-16 * dt_kf))
         inc.factors.add(self.bias_factor(prev.b, kf.b, self._mean_f_prev, self._mean_w_prev,
                                          f_bar, w_bar, rw, d_temp_k, phi))

@@ -675,6 +675,7 @@ def make_bias_evolution_factor(
     acc_tc_idx: NDArray[np.integer[Any]] | None = None,
     gyro_tc_idx: NDArray[np.integer[Any]] | None = None, tempco_scale: FloatArray | None = None,
     phi: FloatArray | None = None, turn_on_scale: FloatArray | None = None,
+    zero_bias: gtsam.Values | None = None,
 ) -> gtsam.NonlinearFactor:
     """The IMU's effective-bias evolution with its axis errors, a linear factor.
 
@@ -726,6 +727,11 @@ def make_bias_evolution_factor(
     ``phi`` and the sigma of ``w`` (the caller's) are the exact discretisation of the
     first-order Gauss-Markov process the sensor models draw
     (:class:`~inswind.models.sensors.TriadErrorModel`).
+
+    ``zero_bias``, optional: a ``Values`` holding the zero ``ConstantBias`` at
+    ``bias_key`` (and ``bias_key_prev``), the linearisation point of the bias keys of
+    the ``LinearContainerFactor``, merged into it instead of inserted (a ``ConstantBias``
+    insert from Python costs ~20 us in pybind's overload resolution, a merge ~1 us).
     """
     sig = np.asarray(sigmas, dtype=float)
     if turn_on_scale is not None and axis_key is None:
@@ -762,16 +768,20 @@ def make_bias_evolution_factor(
                                              tempco_key, w * A_t, w[:, 0], ph)
     assert axis_key is not None
     lin = gtsam.Values()
-    # inserts by keyword (pybind matches the overload by its argument name: a
-    # ConstantBias by position costs ~3x as much)
-    lin.insert(bias_key, constant_bias=gtsam.imuBias.ConstantBias())
+    if zero_bias is not None:
+        lin.insert(zero_bias)
+    else:
+        # inserts by keyword (pybind matches the overload by its argument name: a
+        # ConstantBias by position costs ~3x as much)
+        lin.insert(bias_key, constant_bias=gtsam.imuBias.ConstantBias())
+        if bias_key_prev is not None:
+            lin.insert(bias_key_prev, constant_bias=gtsam.imuBias.ConstantBias())
     lin.insert(axis_key, vector=np.zeros(na + ng + no))
     unit = gtsam.noiseModel.Unit.Create(6)
     if bias_key_prev is None:
         jf = gtsam.JacobianFactor(bias_key, w * np.eye(6), axis_key, w * A_k, np.zeros(6),
                                   unit)
     else:
-        lin.insert(bias_key_prev, constant_bias=gtsam.imuBias.ConstantBias())
         jf = gtsam.JacobianFactor(bias_key, w * np.eye(6), bias_key_prev, W_prev,
                                   axis_key, w * A_k, np.zeros(6), unit)
     return gtsam.LinearContainerFactor(jf, lin)

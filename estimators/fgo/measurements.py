@@ -159,11 +159,12 @@ def mean_magnetometer(frame: TelemetryFrame) -> tuple[FloatArray, FloatArray, in
     C = np.eye(3)  # C_{b_j b_end}, built backwards from the frame end
     acc_m = mags[-1].copy()
     acc_M = np.eye(3)
+    expmap = gtsam.Rot3.Expmap
     for i in range(len(mags) - 2, -1, -1):
-        j = first + i
-        C = gtsam.Rot3.Expmap(dth[j + 1]).matrix() @ C
-        acc_m += C.T @ mags[i]
-        acc_M += C.T
+        C = expmap(dth[first + i + 1]).matrix() @ C
+        C_T = C.T
+        acc_m += C_T @ mags[i]
+        acc_M += C_T
     k = len(mags)
     return acc_m / k, acc_M / k, k
 
