@@ -240,6 +240,8 @@ class GraphBuilder:
         self._rw_tc_psd = np.concatenate([n.acc_bias_rw_tempco_psd, n.gyro_bias_rw_tempco_psd])
         self._gm_sig = np.concatenate([n.acc_gm_sigma, n.gyro_gm_sigma])
         self._zero_bias: dict[int, gtsam.Values] = {}
+        # (imu_constant_size, imu_axis_sigma, imu_tempco_sigma, turn_on_sigma or None)
+        self._scales: tuple[int, FloatArray, FloatArray, FloatArray | None] | None = None
 
     # -- public --------------------------------------------------------------------------
     @property
@@ -359,8 +361,13 @@ class GraphBuilder:
         factors.make_bias_evolution_factor`)."""
         tc = self.tempco_on and key_prev is not None
         ph = np.ones(6) if phi is None else np.asarray(phi, dtype=float)
+        if self._scales is None:  # constants of the noise model: once
+            self._scales = (self.imu_constant_size(), self.imu_axis_sigma(),
+                            self.imu_tempco_sigma(),
+                            self.turn_on_sigma() if self.gm_on else None)
+        n_const, axis_sigma, tempco_sigma, turn_on = self._scales
         zero = None
-        if self.imu_constant_size() and not tc:  # the LinearContainerFactor's bias keys
+        if n_const and not tc:  # the LinearContainerFactor's bias keys
             zero = gtsam.Values()
             zero.insert(self._zero_bias_at(key))
             if key_prev is not None:
@@ -368,12 +375,11 @@ class GraphBuilder:
         return fac.make_bias_evolution_factor(
             key_prev, key, np.asarray(f_b) - ph[0] * np.asarray(f_prev_b),
             np.asarray(w_b) - ph[3] * np.asarray(w_prev_b), sigmas,
-            IMU_AXIS_KEY if self.imu_constant_size() else None,
-            self.acc_axis_idx, self.gyro_axis_idx, self.imu_axis_sigma(),
+            IMU_AXIS_KEY if n_const else None,
+            self.acc_axis_idx, self.gyro_axis_idx, axis_sigma,
             tempco_key=IMU_TEMPCO_KEY if tc else None, d_temp_k=d_temp_k,
             acc_tc_idx=self.acc_tc_idx, gyro_tc_idx=self.gyro_tc_idx,
-            tempco_scale=self.imu_tempco_sigma(), phi=ph,
-            turn_on_scale=self.turn_on_sigma() if self.gm_on else None, zero_bias=zero)
+            tempco_scale=tempco_sigma, phi=ph, turn_on_scale=turn_on, zero_bias=zero)
 
     def _zero_bias_at(self, key: int) -> gtsam.Values:
         """A ``Values`` holding only the zero ``ConstantBias`` at ``key``, kept for the

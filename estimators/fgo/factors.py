@@ -736,8 +736,8 @@ def make_bias_evolution_factor(
     sig = np.asarray(sigmas, dtype=float)
     if turn_on_scale is not None and axis_key is None:
         raise ValueError("turn_on_scale needs axis_key (the turn-on bias is part of it)")
-    if (phi is not None and np.any(np.asarray(phi) != 1.0) and axis_key is None
-            and tempco_key is None):
+    if (axis_key is None and tempco_key is None and phi is not None
+            and np.any(np.asarray(phi) != 1.0)):
         raise ValueError("a Gauss-Markov decay (phi < 1) needs axis_key (its turn-on bias)")
     if axis_key is None and tempco_key is None:
         noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
