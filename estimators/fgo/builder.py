@@ -624,10 +624,12 @@ class GraphBuilder:
 
     def _feed_block(self, acc: FloatArray, omega: FloatArray, dt: float) -> None:
         """:meth:`_feed` for each row of ``acc``, ``omega`` (n, 3), with the same
-        arithmetic: ``(omega - b_g) dt`` and ``omega_eff + b_g`` are taken for the block
-        at once (element by element the same operations), the rotation chain runs first
-        and the ``n`` ``integrateMeasurement`` calls after it (the chain does not depend
-        on the preintegration), and the loop binds its GTSAM functions once."""
+        arithmetic, element by element: ``(omega - b_g) dt``, ``J_r(theta) (theta' -
+        theta) / dt`` (a stacked product) and ``omega_eff + b_g`` are taken for the block
+        at once, after the rotation chain (which does not depend on the
+        preintegration), then the ``n`` ``integrateMeasurement`` calls. A block whose
+        ``|theta'|`` comes within 2e-3 rad of :meth:`_feed`'s switch to the Euler step
+        (3 rad) runs :meth:`_feed`'s loop instead."""
         pim = self._pim
         assert pim is not None
         n = len(acc)
@@ -635,29 +637,27 @@ class GraphBuilder:
         w = omega - b_g
         w_dt = w * dt
         expmap, logmap = gtsam.Rot3.Expmap, gtsam.Rot3.Logmap
-        dexp = gtsam.Rot3.ExpmapDerivative
-        sqrt = math.sqrt
         R = self._R_acc
-        theta = self._theta
-        w_eff = np.empty((n, 3))
+        th = np.empty((n + 1, 3))
+        th[0] = self._theta
         for j in range(n):
-            R_new = R.compose(expmap(w_dt[j]))
-            th_new = logmap(R_new)
-            if sqrt(th_new.dot(th_new)) < 3.0:
-                w_eff[j] = dexp(theta) @ (th_new - theta) / dt
-                theta = th_new
-            else:  # near pi: the plain Euler step of _feed
-                w_eff[j] = w[j]
-                self.diagnostics["rotation_steps_uncorrected"] = int(
-                    self.diagnostics.get("rotation_steps_uncorrected") or 0) + 1
-                theta = theta + np.asarray(np.linalg.solve(dexp(theta), w[j])) * dt
-            R = R_new
-        self._R_acc = R
-        self._theta = theta
-        w_eff += b_g
-        integrate = pim.integrateMeasurement
+            R = R.compose(expmap(w_dt[j]))
+            th[j + 1] = logmap(R)
+        if bool(((th[1:] * th[1:]).sum(axis=1) < 2.998**2).all()):
+            dexp = gtsam.Rot3.ExpmapDerivative
+            # J_r as GTSAM returns it, column-major: the stacked product then takes the
+            # same BLAS path as J_r @ d on one matrix (a row-major copy differs by an ulp)
+            J = np.array([dexp(t).T for t in th[:n]]).transpose(0, 2, 1)
+            w_eff = np.matmul(J, (th[1:] - th[:n])[:, :, None])[:, :, 0] / dt
+            self._R_acc = R
+            self._theta = th[n].copy()
+            w_eff += b_g
+            integrate = pim.integrateMeasurement
+            for j in range(n):
+                integrate(acc[j], w_eff[j], dt)
+            return
         for j in range(n):
-            integrate(acc[j], w_eff[j], dt)
+            self._feed(acc[j], omega[j], dt)
 
     def _integrate(self, frame: TelemetryFrame) -> None:
         """Add the frame's increments to the open interval's preintegration.

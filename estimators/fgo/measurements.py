@@ -156,16 +156,20 @@ def mean_magnetometer(frame: TelemetryFrame) -> tuple[FloatArray, FloatArray, in
     dth = np.asarray(frame.imu.dtheta_b_rad, dtype=float)
     n = len(dth)
     first = n - len(mags)
-    C = np.eye(3)  # C_{b_j b_end}, built backwards from the frame end
-    acc_m = mags[-1].copy()
-    acc_M = np.eye(3)
-    expmap = gtsam.Rot3.Expmap
-    for i in range(len(mags) - 2, -1, -1):
-        C = expmap(dth[first + i + 1]).matrix() @ C
-        C_T = C.T
-        acc_m += C_T @ mags[i]
-        acc_M += C_T
     k = len(mags)
+    # C_{b_i b_end} for i = k-1 .. 0 (I first), built backwards from the frame end; the
+    # sums below add the terms in that order, as a running sum would, and the products
+    # C^T m use C^T as a transposed view (the BLAS path of one C.T @ m)
+    C_s = np.empty((k, 3, 3))
+    C_s[0] = np.eye(3)
+    C = C_s[0]
+    expmap = gtsam.Rot3.Expmap
+    for r, i in enumerate(range(k - 2, -1, -1), start=1):
+        C = expmap(dth[first + i + 1]).matrix() @ C
+        C_s[r] = C
+    terms = np.matmul(C_s[1:].transpose(0, 2, 1), mags[k - 2::-1, :, None])[:, :, 0]
+    acc_m = np.concatenate([mags[-1:], terms]).sum(axis=0)
+    acc_M = np.ascontiguousarray(C_s.sum(axis=0).T)  # row-major, as a running sum
     return acc_m / k, acc_M / k, k
 
 
