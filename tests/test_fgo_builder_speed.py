@@ -176,3 +176,32 @@ def test_bias_factor_with_held_zero_bias_values() -> None:
     l0, l1 = f0.linearize(vals), f1.linearize(vals)
     np.testing.assert_array_equal(l0.jacobian()[0], l1.jacobian()[0])
     np.testing.assert_array_equal(l0.jacobian()[1], l1.jacobian()[1])
+
+
+def test_feed_block_near_pi_takes_the_plain_steps(frames: list[TelemetryFrame]) -> None:
+    """A spin of 3.5 rad/s carries the interval's rotation past 3 rad within the block:
+    the block falls back to :meth:`GraphBuilder._feed`'s steps (Euler near pi)."""
+    cfg = FactorGraphConfig(sensor_suite="tactical", calibration="factory", mode="batch")
+    fast, plain = GraphBuilder(cfg), GraphBuilder(cfg)
+    fast.push(frames[0])
+    plain.push(frames[0])
+    dt = 0.01
+    t = np.arange(100) * dt
+    acc = np.column_stack([0.1 * np.sin(t), np.zeros(100), np.full(100, 9.81)])
+    omega = np.column_stack([0.02 * np.cos(t), np.zeros(100), np.full(100, 3.5)])
+    fast._feed_block(acc, omega, dt)
+    _plain_block(plain, acc, omega, dt)
+    assert fast.diagnostics["rotation_steps_uncorrected"] == plain.diagnostics[
+        "rotation_steps_uncorrected"] > 0
+    np.testing.assert_array_equal(fast._theta, plain._theta)
+    assert fast._pim is not None and plain._pim is not None
+    np.testing.assert_array_equal(fast._pim.preintegrated(), plain._pim.preintegrated())
+    # a slow block (well inside 3 rad) takes the stacked path: the same numbers too
+    fast2, plain2 = GraphBuilder(cfg), GraphBuilder(cfg)
+    fast2.push(frames[0])
+    plain2.push(frames[0])
+    fast2._feed_block(acc, omega * 0.1, dt)
+    _plain_block(plain2, acc, omega * 0.1, dt)
+    assert "rotation_steps_uncorrected" not in fast2.diagnostics
+    np.testing.assert_array_equal(fast2._pim.preintegrated(), plain2._pim.preintegrated())
+    np.testing.assert_array_equal(fast2._R_acc.matrix(), plain2._R_acc.matrix())
