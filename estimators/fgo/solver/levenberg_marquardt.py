@@ -30,8 +30,8 @@ import gtsam
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LevenbergMarquardt", "jacobian_diagonal", "keyframe_dissection_ordering",
-           "solve_levenberg_marquardt"]
+__all__ = ["LevenbergMarquardt", "decoupled_pose_step", "jacobian_diagonal",
+           "keyframe_dissection_ordering", "solve_levenberg_marquardt"]
 
 FloatArray = NDArray[np.float64]
 
@@ -109,6 +109,35 @@ def jacobian_diagonal(lin: gtsam.GaussianFactorGraph, dims: dict[int, int]
     return acc
 
 
+def _is_pose3(values: gtsam.Values, key: int) -> bool:
+    try:
+        values.atPose3(key)
+    except RuntimeError:
+        return False
+    return True
+
+
+def decoupled_pose_step(xi: FloatArray) -> FloatArray:
+    """Pose steps ``(w, v)`` (N, 6; rotation first, GTSAM's order) rewritten so that
+    ``Pose3.retract`` (GTSAM's ``Expmap``: ``(R Exp(w), t + R J_l(w) v')``) applies the
+    decoupled retraction ``(R Exp(w), t + R v)``: ``v' = J_l(w)^-1 v`` with the left
+    Jacobian of SO(3),
+
+        J_l(w)^-1 = I - [w x] / 2 + (1 / th^2 - (1 + cos th) / (2 th sin th)) [w x]^2,
+
+    ``th = |w|`` ([Barfoot] ch. 7, the SO(3) left Jacobian; the coefficient's series
+    ``1/12 + th^2/720`` below ``th = 1e-4``). The rotation part is unchanged."""
+    xi = np.asarray(xi, dtype=float)
+    w, v = xi[:, :3], xi[:, 3:]
+    th = np.linalg.norm(w, axis=1)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    c = np.where(small, 1.0 / 12.0 + th**2 / 720.0,
+                 1.0 / ths**2 - (1.0 + np.cos(ths)) / (2.0 * ths * np.sin(ths)))
+    wxv = np.cross(w, v)
+    return np.concatenate([w, v - 0.5 * wxv + c[:, None] * np.cross(w, wxv)], axis=1)
+
+
 @dataclass(frozen=True)
 class _DampingRows:
     """The damping rows ``D`` (diagonal) grouped per keyframe: ``trios`` the keys ``(x, v,
@@ -184,7 +213,21 @@ class LevenbergMarquardt:
     when they are far off (uncalibrated MEMS from open-loop predictions; the factor graph's
     batch starts at the live smoother's estimates and uses identity damping, decision 0102).
     A floor on ``lambda`` matters: along the nearly unobservable horizontal position an
-    undamped Gauss-Newton step couples through the rotation and fails. A run stops when
+    undamped Gauss-Newton step couples through the rotation and fails.
+
+    Steps are applied with the decoupled pose retraction (:func:`decoupled_pose_step`):
+    a ``Pose3`` moves to ``(R Exp(w), t + R v)`` for its step ``(w, v)``, not along
+    GTSAM's ``Pose3.Expmap``, whose translation ``t + R J_l(w) v`` adds the second-order
+    term ``R (w x v) / 2``. Both retractions agree to first order, so the linearisation
+    (the factors' Jacobians in the pose's local coordinates) and the optimum are the
+    same; they differ in how a large step lands. Where a step moves the horizontal
+    positions far (a GNSS outage bridged from the live smoother's estimates: hundreds of
+    metres with mrad of attitude), ``(w x v) / 2`` differs from keyframe to keyframe by
+    far more than the IMU factors' position residual allows (measured, consumer parts,
+    10-minute outage: the undamped step that the linear model gives 2168.7 for costs
+    50635 with ``Expmap`` and 2172.1 decoupled), so with ``Expmap`` the damping holds
+    every step short and the solve creeps along the outage's weakly observed direction.
+    A run stops when
     the error decrease is below ``rel_tol * error + abs_tol`` or, with
     ``velocity_tol_mps``, when an accepted step at the damping floor (a step that
     damping did not shorten) moves no velocity variable by more than that (m/s, any
@@ -240,6 +283,8 @@ class LevenbergMarquardt:
         self._v_keys: list[int] = []
         self._v_index: NDArray[np.intp] | None = None  # their entries in a step's vector
         self._v_dim = 0
+        self._x_keys: list[int] | None = None  # the Pose3 keys (found at the first step)
+        self._x_index: NDArray[np.intp] | None = None  # their entries in a step's vector
         self._last: tuple[gtsam.Values, float] | None = None  # last solution, its error
 
     def _damped(self, lin: gtsam.GaussianFactorGraph, lam: float
@@ -272,6 +317,40 @@ class LevenbergMarquardt:
             self.qr_fallbacks += 1  # a step below a failed lambda: QR directly
         return system.eliminateMultifrontal(self.ordering, gtsam.EliminateQR).optimize()
 
+    def _offsets(self) -> dict[int, int]:
+        """Each key's offset in a step's stacked vector (keys in ascending order)."""
+        offsets, o = {}, 0
+        for k in sorted(self._keys):
+            offsets[k] = o
+            o += self._dims[k]
+        return offsets
+
+    def _decoupled(self, values: gtsam.Values, delta: gtsam.VectorValues
+                   ) -> gtsam.VectorValues:
+        """The step whose ``Pose3.Expmap`` retraction is the decoupled one
+        (:func:`decoupled_pose_step` on every pose key)."""
+        if self._x_keys is None:
+            self._x_keys = [k for k in self._keys if self._dims[k] == 6
+                            and _is_pose3(values, k)]
+            if self._x_keys:
+                off = self._offsets()
+                self._x_index = np.concatenate([np.arange(off[k], off[k] + 6)
+                                                for k in self._x_keys])
+        if not self._x_keys:
+            return delta
+        vec = delta.vector()
+        if self._x_index is not None and vec.size == sum(self._dims.values()):
+            rows = vec[self._x_index].reshape(-1, 6)
+        else:  # a step without some key: per key
+            rows = np.array([delta.at(k) for k in self._x_keys])
+        fixed = decoupled_pose_step(rows)
+        fix = gtsam.VectorValues()
+        for k, row in zip(self._x_keys, fixed, strict=True):
+            fix.insert(k, row)
+        out = gtsam.VectorValues(delta)
+        out.update(fix)
+        return out
+
     def _max_velocity_step(self, delta: gtsam.VectorValues) -> float:
         """Largest velocity component of a step (m/s): read from the step's stacked
         vector (keys in ascending order) at the velocity keys' offsets, one array
@@ -279,10 +358,8 @@ class LevenbergMarquardt:
         if not self._v_keys:
             return 0.0
         if self._v_index is None:
-            offsets, o = {}, 0
-            for k in sorted(self._keys):
-                offsets[k] = o
-                o += self._dims[k]
+            offsets = self._offsets()
+            o = sum(self._dims.values())
             self._v_index = np.concatenate([np.arange(offsets[k], offsets[k] + self._dims[k])
                                             for k in self._v_keys])
             self._v_dim = o
@@ -342,7 +419,7 @@ class LevenbergMarquardt:
                     self.lam = lam * 10.0
                     failed = True
                     continue
-                new = values.retract(delta)
+                new = values.retract(self._decoupled(values, delta))
                 new_err = float(self.graph.error(new))
                 dv = self._max_velocity_step(delta) if want_dv else math.inf
                 if self.log is not None:
