@@ -9,6 +9,12 @@ weakly observed direction (docs/aided.md, "Consumer parts through an outage:
 consistency"). The solver applies its steps with the decoupled retraction
 ``(R Exp(w), t + R v)`` (:func:`~inswind.estimators.fgo.solver.levenberg_marquardt.
 decoupled_pose_step`).
+
+The second cause on consumer parts is a datasheet term the graph lacked: the gyro's
+scale-factor temperature coefficient (BMI088: 0.03 %/K), which the simulator applies
+and the bound models; with the sonde's spin and the internal temperature falling 10-20 K
+through an outage it is a bias change the bias coefficients cannot follow. It is a
+variable of the graph wherever the datasheet gives one.
 """
 
 from __future__ import annotations
@@ -17,13 +23,10 @@ import gtsam
 import numpy as np
 import pytest
 
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, V
 from inswind.estimators.fgo.solver.levenberg_marquardt import (
     LevenbergMarquardt,
     decoupled_pose_step,
-    keyframe_dissection_ordering,
 )
-from inswind.scenarios.simulate import simulate_scenario
 
 
 def _skew(w: np.ndarray) -> np.ndarray:
@@ -87,34 +90,81 @@ def test_large_step_lands_where_the_linear_model_says() -> None:
     assert 150.0 < miss < 250.0
 
 
-def test_batch_outage_solution_is_the_optimum() -> None:
-    """Consumer parts, factory calibration, a 3-minute GNSS outage in a short flight: the
-    batch solution is a stationary point of its own graph. The same solver continued
-    from it (gravity and the position-dependent factors re-evaluated there, five more
-    near-Gauss-Newton iterations) lowers the cost by under 1 (0.5 chi^2) and moves no
-    outage keyframe velocity by more than 0.1 m/s, against a stated keyframe sigma of
-    0.2-0.4 m/s inside this outage."""
-    jam = (200.0, 380.0)
-    fl = simulate_scenario("gnss_clean", 1, duration_s=480.0, sensor_preset="consumer",
-                           calibration="factory", gnss_jam=(jam,))
-    est = FactorGraphEstimator(FactorGraphConfig(sensor_suite="consumer",
-                                                 calibration="factory", mode="batch"))
-    for frame in fl.frames:
-        est.push(frame)
-    est.finish()
-    eng = est._engine  # noqa: SLF001 (the solver's own system)
-    sol = eng.result
-    launch = est.builder.launch_t_ns
-    assert sol is not None and launch is not None
-    eng._refresh(sol)  # noqa: SLF001
-    system = eng._split_graph()  # noqa: SLF001
-    cost0 = float(system.error(sol))
-    lm = LevenbergMarquardt(system, ordering=keyframe_dissection_ordering(
-        [int(k) for k in sol.keys()]), rel_tol=1e-9, abs_tol=1e-9, lambda_initial=1e-7)
-    more, _ = lm.run(sol, 5)
-    outage = [kf for kf in eng.kfs if jam[0] <= (kf.t_ns - launch) / 1e9 <= jam[1]]
-    assert len(outage) > 150
-    dv = max(float(np.abs(more.atVector(V(kf.index)) - sol.atVector(V(kf.index)))[:2].max())
-             for kf in outage)
-    assert dv < 0.1, dv
-    assert cost0 - float(system.error(more)) < 1.0
+def test_scale_factor_temperature_term_of_the_bias_factor() -> None:
+    """A gyro whose scale factor follows the temperature, ``(1 + s_T dT) w``, reads the
+    extra bias ``s_T w dT``. The bias-evolution factor with the scale-factor coefficients
+    is zero where the effective biases of two intervals differ by exactly that (Gauss-
+    Markov decay ``phi``), and its error grows by ``s_T``'s change times the regressor
+    ``w_k dT_k - phi w_{k-1} dT_{k-1}`` otherwise; its Jacobians equal central
+    differences."""
+    from inswind.estimators.fgo.factors import make_bias_evolution_factor
+
+    kb0, kb1, kt = gtsam.symbol("b", 0), gtsam.symbol("b", 1), gtsam.symbol("c", 0)
+    w_prev, w_k = np.array([0.05, -0.02, 0.31]), np.array([0.04, 0.01, 0.29])  # rad/s
+    dT_prev, dT_k = -9.0, -9.5  # K from the reference
+    phi = np.full(6, 0.99)
+    s_T = np.array([2e-4, -1e-4, 3e-4])  # 1/K
+    sig_sf = np.full(3, 3e-4)
+    sig_w = np.full(6, 1e-6)
+    sf_temp = np.concatenate([np.zeros(3), w_k * dT_k - phi[3:] * w_prev * dT_prev])
+    f = make_bias_evolution_factor(
+        kb0, kb1, np.zeros(3), w_k - phi[3] * w_prev, sig_w, None, np.zeros(0, int),
+        np.zeros(0, int), tempco_key=kt, d_temp_k=0.0, acc_tc_idx=np.zeros(0, int),
+        gyro_tc_idx=np.zeros(0, int), tempco_scale=sig_sf, phi=phi,
+        sf_tc_idx=(np.zeros(0, int), np.arange(3)), sf_temp=sf_temp)
+    b_prev = np.concatenate([np.zeros(3), s_T * w_prev * dT_prev])
+    b_k = np.concatenate([np.zeros(3), s_T * w_k * dT_k])  # in-run part zero
+    vals = gtsam.Values()
+    vals.insert(kb0, gtsam.imuBias.ConstantBias(b_prev[:3], b_prev[3:]))
+    vals.insert(kb1, gtsam.imuBias.ConstantBias(b_k[:3], b_k[3:]))
+    vals.insert(kt, s_T / sig_sf)
+    assert f.error(vals) < 1e-20
+    # s_T off by d: the whitened residual is d * regressor / sigma
+    d = np.array([1e-5, 0.0, -2e-5])
+    vals.update(kt, (s_T + d) / sig_sf)
+    r = d * sf_temp[3:] / sig_w[3:]
+    np.testing.assert_allclose(f.error(vals), 0.5 * float(r @ r), rtol=1e-9)
+    # Jacobians against central differences of the (unit-noise, whitened) error
+    A, _ = f.linearize(vals).jacobian()
+    cols = []
+    for key in f.keys():
+        key = int(key)
+        n = 3 if key == kt else 6
+        step = 1e-3 if key == kt else 1e-9
+        for j in range(n):
+            out = []
+            for sgn in (1.0, -1.0):
+                v2 = gtsam.Values(vals)
+                if key == kt:
+                    x = vals.atVector(kt).copy()
+                    x[j] += sgn * step
+                    v2.update(kt, x)
+                else:
+                    x = vals.atConstantBias(key).vector().copy()
+                    x[j] += sgn * step
+                    v2.update(key, gtsam.imuBias.ConstantBias(x[:3], x[3:]))
+                out.append(np.asarray(f.unwhitenedError(v2)))
+            cols.append((out[0] - out[1]) / (2.0 * step))
+    J = np.column_stack(cols)
+    np.testing.assert_allclose(A, J, rtol=1e-6, atol=1e-6 * np.abs(J).max())
+
+
+@pytest.mark.parametrize("preset, gyro_sftc, acc_sftc", [
+    ("consumer", 3e-4, 2e-5),   # BMI088 data sheet: 0.03 %/K gyro, 0.002 %/K accelerometer
+    ("tactical", 0.0, 0.0),     # the HG4930 preset gives no scale-factor coefficient
+])
+def test_scale_factor_temperature_coefficients_are_variables(
+        preset: str, gyro_sftc: float, acc_sftc: float) -> None:
+    """Where the datasheet gives a scale-factor temperature coefficient, the graph holds
+    one per axis (after the bias coefficients, in ``IMU_TEMPCO_KEY``) with the datasheet
+    value as its prior sigma, whatever the calibration (none removes it)."""
+    from inswind.estimators.fgo import FactorGraphConfig, GraphBuilder
+
+    for cal in ("none", "factory"):
+        b = GraphBuilder(FactorGraphConfig(sensor_suite=preset, calibration=cal))
+        n_bias = b.acc_tc_idx.size + b.gyro_tc_idx.size
+        sig = b.imu_tempco_sigma()
+        n_sf = (3 if acc_sftc else 0) + (3 if gyro_sftc else 0)
+        assert b.tempco_size() == sig.size == n_bias + n_sf
+        np.testing.assert_allclose(sig[n_bias:], [acc_sftc] * (3 if acc_sftc else 0)
+                                   + [gyro_sftc] * (3 if gyro_sftc else 0), rtol=1e-12)

@@ -22,7 +22,8 @@ accelerometer's, then the gyro's scale-factor / misalignment matrix ``K = S + M`
 residual sigma after the calibration is non-zero, one vector, each entry divided by its
 prior sigma) and, when the frames carry the IMU's own temperature (``sensor_temp_k``),
 ``IMU_TEMPCO_KEY`` (the per-axis bias temperature coefficients of the accelerometer, then
-the gyro, whose datasheet sigma is non-zero, each divided by that sigma).
+the gyro, then their per-axis scale-factor temperature coefficients, each where its
+datasheet sigma is non-zero and divided by that sigma).
 
 Factors
 -------
@@ -219,6 +220,13 @@ class GraphBuilder:
         # of sensor temperatures and the previous interval's mean (K)
         self.acc_tc_idx = np.flatnonzero(self.noise.acc_tempco_sigma > 0.0)
         self.gyro_tc_idx = np.flatnonzero(self.noise.gyro_tempco_sigma > 0.0)
+        # scale-factor temperature coefficients (datasheet sigma, per axis; no calibration
+        # removes them): variables beside the bias coefficients, the same key
+        suite = self.cfg.suite()
+        self.acc_sftc_sigma = np.full(3, float(suite.accel.sf_tempco_per_k))
+        self.gyro_sftc_sigma = np.full(3, float(suite.gyro.sf_tempco_per_k))
+        self.acc_sftc_idx = np.flatnonzero(self.acc_sftc_sigma > 0.0)
+        self.gyro_sftc_idx = np.flatnonzero(self.gyro_sftc_sigma > 0.0)
         self._tempco_on: bool | None = None
         # gm_phi's decaying bias components per tempco_on (constants of the noise model)
         self._gm_decaying: dict[bool, list[tuple[slice, float]]] = {}
@@ -315,7 +323,7 @@ class GraphBuilder:
             keys.append(MAG_AXIS_ERROR_KEY)
         if self.imu_constant_size():
             keys.append(IMU_AXIS_KEY)
-        if self._tempco_on is not False and self.acc_tc_idx.size + self.gyro_tc_idx.size:
+        if self._tempco_on is not False and self.tempco_size():
             keys.append(IMU_TEMPCO_KEY)  # before the first frame: possible
         return keys
 
@@ -323,7 +331,14 @@ class GraphBuilder:
     def tempco_on(self) -> bool:
         """Whether the bias temperature coefficients are variables (the first frame
         carried ``sensor_temp_k`` and the datasheet gives a coefficient)."""
-        return bool(self._tempco_on) and bool(self.acc_tc_idx.size + self.gyro_tc_idx.size)
+        return bool(self._tempco_on) and bool(self.tempco_size())
+
+    def tempco_size(self) -> int:
+        """Length of ``IMU_TEMPCO_KEY``: the bias temperature coefficients of the
+        accelerometer and gyro axes, then their scale-factor temperature coefficients,
+        each where its datasheet sigma is non-zero."""
+        return int(self.acc_tc_idx.size + self.gyro_tc_idx.size + self.acc_sftc_idx.size
+                   + self.gyro_sftc_idx.size)
 
     def global_sigmas(self, key: int) -> FloatArray:
         """Prior 1-sigma of the flight constant ``key`` (its dimension)."""
@@ -333,20 +348,23 @@ class GraphBuilder:
         if key == IMU_AXIS_KEY:  # held divided by its prior sigma (bias_factor)
             return np.ones(self.imu_constant_size())
         if key == IMU_TEMPCO_KEY:  # likewise
-            return np.ones(self.acc_tc_idx.size + self.gyro_tc_idx.size)
+            return np.ones(self.tempco_size())
         return np.full(3, cfg.noise.hard_iron_sigma_t if key == HARD_IRON_KEY
                        else cfg.noise.field_model_sigma_t)
 
     def bias_factor(self, key_prev: int | None, key: int, f_prev_b: FloatArray,
                     w_prev_b: FloatArray, f_b: FloatArray, w_b: FloatArray,
                     sigmas: FloatArray, d_temp_k: float | FloatArray = 0.0,
-                    phi: FloatArray | None = None) -> gtsam.NonlinearFactor:
+                    phi: FloatArray | None = None,
+                    sf_temp: FloatArray | None = None) -> gtsam.NonlinearFactor:
         """The linear factor ``B(key) - Phi B(key_prev) - K (x_bar - phi x_bar_prev) - k_T
         dT - (I - Phi) c = w``, ``w ~ N(0, diag(sigmas^2))`` (``Phi = diag(phi)``, identity
         for a random walk; ``c`` the turn-on bias, only with :attr:`gm_on`; ``key_prev``
         None: a prior ``B(key) - K x_bar - c`` at ``T = T_0``; the ``k_T`` term only with
-        :attr:`tempco_on`, ``d_temp_k`` per bias component; :func:`~inswind.estimators.
-        factors.make_bias_evolution_factor`)."""
+        :attr:`tempco_on`, ``d_temp_k`` per bias component; with the scale-factor
+        temperature coefficients ``S_T`` also ``- S_T sf_temp``, ``sf_temp`` (6,) ``=
+        x_bar (T_bar - T_ref) - phi x_bar_prev (T_bar_prev - T_ref)`` per component;
+        :func:`~inswind.estimators.factors.make_bias_evolution_factor`)."""
         tc = self.tempco_on and key_prev is not None
         ph = np.ones(6) if phi is None else np.asarray(phi, dtype=float)
         return fac.make_bias_evolution_factor(
@@ -357,6 +375,8 @@ class GraphBuilder:
             tempco_key=IMU_TEMPCO_KEY if tc else None, d_temp_k=d_temp_k,
             acc_tc_idx=self.acc_tc_idx, gyro_tc_idx=self.gyro_tc_idx,
             tempco_scale=self.imu_tempco_sigma(), phi=ph,
+            sf_tc_idx=(self.acc_sftc_idx, self.gyro_sftc_idx) if tc else None,
+            sf_temp=sf_temp,
             turn_on_scale=self.turn_on_sigma() if self.gm_on else None)
 
     def imu_constant_size(self) -> int:
@@ -400,7 +420,9 @@ class GraphBuilder:
         (m/s^2/K for the accelerometer axes, then rad/s/K): the variable is ``k_T``
         divided by it."""
         return np.concatenate([self.noise.acc_tempco_sigma[self.acc_tc_idx],
-                               self.noise.gyro_tempco_sigma[self.gyro_tc_idx]])
+                               self.noise.gyro_tempco_sigma[self.gyro_tc_idx],
+                               self.acc_sftc_sigma[self.acc_sftc_idx],
+                               self.gyro_sftc_sigma[self.gyro_sftc_idx]])
 
     def imu_axis_sigma(self) -> FloatArray:
         """Prior 1-sigma of the entries of ``IMU_AXIS_KEY`` in physical units: the variable
@@ -655,6 +677,7 @@ class GraphBuilder:
         dt_kf = max(kf.t_s - prev.t_s, 1e-3)
         phi = self.gm_phi(dt_kf)
         d_temp_k: float | FloatArray = 0.0
+        sf_temp: FloatArray | None = None
         if self.tempco_on:
             tc_psd = np.concatenate([n.acc_bias_rw_tempco_psd, n.gyro_bias_rw_tempco_psd])
             rw_psd = np.maximum(rw_psd - tc_psd, 1e-16)
@@ -662,6 +685,11 @@ class GraphBuilder:
             t_bar = (self._sum_temp_k / self._n_temp if self._n_temp
                      else self._mean_temp_prev)
             d_temp_k = (t_bar - self._temp0_k) - phi * (self._mean_temp_prev - self._temp0_k)
+            # the scale-factor coefficients' regressor: the interval's mean input times its
+            # temperature change (the bias term S_T x_bar (T_bar - T_ref))
+            sf_temp = (np.concatenate([f_bar, w_bar]) * (t_bar - self._temp0_k)
+                       - phi * np.concatenate([self._mean_f_prev, self._mean_w_prev])
+                       * (self._mean_temp_prev - self._temp0_k))
             self._mean_temp_prev = t_bar
         rw = np.sqrt(rw_psd * dt_kf)
         gm = phi < 1.0
@@ -670,7 +698,7 @@ class GraphBuilder:
             rw[gm] = np.maximum(gm_sig[gm] * np.sqrt(1.0 - phi[gm] ** 2),
                                 math.sqrt(1e-16 * dt_kf))
         inc.factors.add(self.bias_factor(prev.b, kf.b, self._mean_f_prev, self._mean_w_prev,
-                                         f_bar, w_bar, rw, d_temp_k, phi))
+                                         f_bar, w_bar, rw, d_temp_k, phi, sf_temp))
         self._mean_f_prev, self._mean_w_prev = f_bar, w_bar
         assert self._params is not None
         inc.imu = (imu_factor, self._params)

@@ -675,6 +675,8 @@ def make_bias_evolution_factor(
     acc_tc_idx: NDArray[np.integer[Any]] | None = None,
     gyro_tc_idx: NDArray[np.integer[Any]] | None = None, tempco_scale: FloatArray | None = None,
     phi: FloatArray | None = None, turn_on_scale: FloatArray | None = None,
+    sf_tc_idx: tuple[NDArray[np.integer[Any]], NDArray[np.integer[Any]]] | None = None,
+    sf_temp: FloatArray | None = None,
 ) -> gtsam.NonlinearFactor:
     """The IMU's effective-bias evolution with its axis errors, a linear factor.
 
@@ -711,6 +713,15 @@ def make_bias_evolution_factor(
     errors). In the prior form ``dT`` is ``T_0 - T_ref``. With four keys (more than the
     ``JacobianFactor`` constructors of the python wrapper take) it is a ``CustomFactor``
     with the constant Jacobians (:func:`bias_evolution_tempco_error`).
+
+    With ``sf_tc_idx`` (accelerometer axes, gyro axes) the triads' scale factors also
+    follow the temperature, ``(I + K + diag(s_T) (T - T_ref)) x`` (the simulator's
+    :class:`~inswind.models.sensors.TriadErrorModel` term ``dT sf_tempco x``): the
+    effective bias gains ``diag(s_T) x_bar (T_bar - T_ref)`` and the factor ``-
+    diag(s_T) sf_temp`` with ``sf_temp`` (6,) ``= x_bar_k (T_bar_k - T_ref) - phi
+    x_bar_{k-1} (T_bar_{k-1} - T_ref)`` per bias component (the caller's, with ``phi``
+    1 for a random walk); ``tempco_key``'s vector holds those ``s_T`` after the bias
+    coefficients, each divided by its entry of ``tempco_scale``.
 
     With ``turn_on_scale`` (6,) the in-run bias is a first-order Gauss-Markov process
     around the constant turn-on bias ``c`` (6, [acc, gyro]): ``axis_key``'s vector holds
@@ -756,6 +767,9 @@ def make_bias_evolution_factor(
     if tempco_key is not None:
         A_t = -np.broadcast_to(np.asarray(d_temp_k, dtype=float), (6,))[:, None] * \
             tempco_jacobian(acc_tc_idx, gyro_tc_idx)
+        if sf_tc_idx is not None:
+            x_t = np.zeros(6) if sf_temp is None else np.asarray(sf_temp, dtype=float)
+            A_t = np.concatenate([A_t, -x_t[:, None] * tempco_jacobian(*sf_tc_idx)], axis=1)
         if tempco_scale is not None:
             A_t = A_t * np.asarray(tempco_scale, dtype=float)[None, :]
         return _bias_evolution_tempco_factor(bias_key_prev, bias_key, axis_key, w * A_k,
