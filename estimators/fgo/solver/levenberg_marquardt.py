@@ -213,7 +213,9 @@ class LevenbergMarquardt:
     when they are far off (uncalibrated MEMS from open-loop predictions; the factor graph's
     batch starts at the live smoother's estimates and uses identity damping, decision 0102).
     A floor on ``lambda`` matters: along the nearly unobservable horizontal position an
-    undamped Gauss-Newton step couples through the rotation and fails.
+    undamped Gauss-Newton step couples through the rotation and fails (measured with
+    GTSAM's ``Expmap`` retraction; the decoupled one below removes that coupling, the
+    floor is kept).
 
     Steps are applied with the decoupled pose retraction (:func:`decoupled_pose_step`):
     a ``Pose3`` moves to ``(R Exp(w), t + R v)`` for its step ``(w, v)``, not along
