@@ -32,6 +32,12 @@ wavelength from which on ``|H|`` stays within 3 dB, :func:`resolution_from_gains
 the balloon, and the share of 1-s errors inside the published 2-sigma. The first
 ``--skip`` seconds after launch are left out (the line-axis and heading fits settle).
 
+Balloon (``--balloon``): ``linear`` (default), the first-order drag lag of one time constant;
+``quadratic``, the expanding balloon in quadratic drag of the 3-D relative velocity
+(``FlightConfig.balloon_drag``), whose response time grows from 1.32 s at the ground with
+height; ``balloon_closed_form`` then uses the local small-signal ``tau(h)`` along the
+true flight.
+
 Line options (``--lines``): ``rigid`` (the default sonde), ``axis`` (sonde axis 4 deg off
 the line), ``flex`` (a 20 g knot at mid-line: a double pendulum), ``axis+flex``.
 
@@ -59,7 +65,8 @@ from inswind.estimators.pendulum import (
     centred_moving_average,
     resolution_from_gains,
 )
-from inswind.models.balloon import DEFAULT_DRAG_TAU_S
+from inswind.models import atmosphere
+from inswind.models.balloon import BALLOON_DRAG_MODELS, DEFAULT_DRAG_TAU_S, quadratic_balloon_rig
 from inswind.models.wind import SinusoidWindField, WaveComponent, fit_height_sinusoids
 from inswind.scenarios.catalog import get_scenario
 from inswind.scenarios.simulate import make_wind_field, simulate_scenario
@@ -97,7 +104,8 @@ def wave_field(seed: int, amp: float, scenario: str) -> SinusoidWindField:
 def run_flight(seed: int, preset: str, calibration: str, line: str, duration_s: float,
                amp: float, skip_s: float, ins: bool, scenario: str,
                kind: str = "waves", pconf: dict[str, object] | None = None,
-               variants: dict[str, dict[str, object]] | None = None
+               variants: dict[str, dict[str, object]] | None = None,
+               balloon: str = "linear",
                ) -> dict[str, object]:
     """One flight; ``kind`` "waves" (sinusoids added: gains) or "plain" (residuals).
 
@@ -109,7 +117,8 @@ def run_flight(seed: int, preset: str, calibration: str, line: str, duration_s: 
     t0 = time.perf_counter()
     f = simulate_scenario(scenario, seed, gnss=True, duration_s=duration_s,
                           sensor_preset=preset, calibration=calibration,
-                          keep_trajectory=True, flight_options=dict(LINES[line]) or None,
+                          keep_trajectory=True,
+                          flight_options={**LINES[line], "balloon_drag": balloon},
                           wind_field=field)
     t_sim = time.perf_counter() - t0
     tr = f.trajectory
@@ -142,7 +151,8 @@ def run_flight(seed: int, preset: str, calibration: str, line: str, duration_s: 
     amps = np.array([[c.amp_u_mps, c.amp_v_mps] for c in comps])
     lam = np.array([c.wavelength_m for c in comps])
     out: dict[str, object] = {"seed": seed, "preset": preset, "calibration": calibration,
-                              "line": line, "kind": kind, "t_sim_s": t_sim, "t_est_s": t_est}
+                              "line": line, "balloon": balloon, "kind": kind,
+                              "t_sim_s": t_sim, "t_est_s": t_est}
     series: dict[str, dict[str, np.ndarray]] = {}
     for name, e in ests.items():
         S = e.samples
@@ -183,7 +193,17 @@ def run_flight(seed: int, preset: str, calibration: str, line: str, duration_s: 
         # |1 / (1 + 2 pi i w tau / lambda)| averaged over this flight's ascent rates w
         sel = (tr.t_s > t_l + skip_s) & (tr.t_s < t_end - 0.5 * LOWPASS_WINDOW_S)
         w_up = tr.balloon_v_n[sel, 2]
-        g_cf = np.array([np.mean(1.0 / np.abs(1.0 + 2j * np.pi * w_up * DRAG_TAU_S / x))
+        tau = np.full(w_up.shape, DRAG_TAU_S)
+        if balloon == "quadratic":
+            # local small-signal tau = m_eff / (k(h) |w_rel|), the air's vertical part
+            # being the ascent-rate process: |w_rel| ~ the still-air terminal ascent
+            h_geop = atmosphere.geometric_to_geopotential
+            rho = atmosphere.density_kgm3(h_geop(tr.balloon_h_m[sel]))
+            rig = quadratic_balloon_rig(float(atmosphere.density_kgm3(h_geop(tr.h_m[0]))))
+            tau = rig.horizontal_tau_s(rho)
+            out["balloon_tau_s"] = {"min": float(tau.min()), "median": float(np.median(tau)),
+                                    "max": float(tau.max())}
+        g_cf = np.array([np.mean(1.0 / np.abs(1.0 + 2j * np.pi * w_up * tau / x))
                          for x in lam])
         out["balloon_closed_form"] = {"gain_u": g_cf.tolist(), "gain_v": g_cf.tolist(),
                                       "mean_ascent_mps": float(np.mean(w_up)),
@@ -269,6 +289,13 @@ def summarise(results: list[dict[str, object]]) -> str:
     out = []
     keys = sorted({(str(r["preset"]), str(r["calibration"]), str(r["line"])) for r in results},
                   key=lambda k: (k[0], list(LINES).index(k[2])))
+    balloons = sorted({str(r.get("balloon", "linear")) for r in results})
+    out.append(f"balloon: {', '.join(balloons)}")
+    taus = [r["balloon_tau_s"] for r in results if "balloon_tau_s" in r]
+    if taus:
+        out.append("balloon small-signal tau along the flights: "
+                   f"{min(x['min'] for x in taus):.2f}-{max(x['max'] for x in taus):.2f} s "
+                   f"(median {np.median([x['median'] for x in taus]):.2f} s)")
     var = sorted({k for r in results for k in r if str(k).startswith("pendulum_gnss+")})
     names = ["balloon_closed_form", "balloon_truth", "pendulum_gnss", *var, "pendulum_ins",
              "gnss_raw", "lowpass_60s", "lowpass_3db300"]
@@ -360,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="only print the tables of earlier --json files (pooled)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="PendulumConfig fields for both pendulum estimators (Python literals)")
+    ap.add_argument("--balloon", default="linear", choices=list(BALLOON_DRAG_MODELS),
+                    help="the simulated balloon's drag (FlightConfig.balloon_drag)")
     ap.add_argument("--variant", action="append", default=[], metavar="LABEL:KEY=VALUE,...",
                     help="a further pendulum_gnss configuration on the same flights, as the "
                          "series pendulum_gnss+LABEL (repeatable)")
@@ -387,7 +416,8 @@ def main(argv: list[str] | None = None) -> int:
             for seed in seeds:
                 for kind in a.kinds:
                     r = run_flight(seed, preset, cal or "none", line, a.duration, a.amp,
-                                   a.skip, a.ins, a.scenario, kind, pconf, variants)
+                                   a.skip, a.ins, a.scenario, kind, pconf, variants,
+                                   a.balloon)
                     pg = r["pendulum_gnss"]
                     what = (f"{pg['resolution_m']:.0f} m" if kind == "waves"  # type: ignore[index]
                             else f"residual {pg['swing_residual_rms_mps']:.2f} m/s")  # type: ignore[index]

@@ -156,6 +156,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -163,7 +164,7 @@ from scipy.linalg import expm, solve_continuous_lyapunov
 from scipy.signal import lfilter
 
 from inswind import InswindError
-from inswind.models import earth
+from inswind.models import atmosphere, earth
 from inswind.models.trajectory import MotionSamples, Trajectory, WindLike, build_trajectory
 
 __all__ = [
@@ -173,6 +174,9 @@ __all__ = [
     "simulate_flight",
     "simulate_motion",
     "balloon_drag_time_constant_s",
+    "BALLOON_DRAG_MODELS",
+    "QuadraticBalloonRig",
+    "quadratic_balloon_rig",
     "pendulum_forcing_sigma_mps2",
     "double_pendulum_stiffness",
     "double_pendulum_forcing_sigma_mps2",
@@ -222,6 +226,9 @@ def balloon_drag_time_constant_s(
 
 
 DEFAULT_DRAG_TAU_S: float = balloon_drag_time_constant_s()
+
+BalloonDrag = Literal["linear", "quadratic"]
+BALLOON_DRAG_MODELS: tuple[str, ...] = ("linear", "quadratic")
 
 
 class FlightConfigError(InswindError, ValueError):
@@ -273,6 +280,11 @@ class FlightConfig:
         of ``line_length_m`` (upper segment ``knot_fraction * L``), in (0.05, 0.95).
     sonde_mass_kg : mass of the sonde (kg) for the double pendulum's mass ratio; default
         0.084 kg (RS41-SG with batteries, Vaisala datasheet). Unused for the rigid line.
+    balloon_drag : ``"linear"`` (default): the first-order balloon of one time constant
+        ``drag_tau_s``; ``"quadratic"``: the expanding balloon in quadratic drag of the
+        3-D relative velocity (:func:`quadratic_balloon_rig`, "Quadratic-drag balloon" in
+        the module doc); ``drag_tau_s`` is then unused, the rig's own response time
+        (1.32 s at the ground for 5 m/s) grows with height.
     """
 
     lat0_deg: float = 52.209403
@@ -302,6 +314,7 @@ class FlightConfig:
     knot_mass_kg: float = 0.0
     knot_fraction: float = 0.5
     sonde_mass_kg: float = 0.084
+    balloon_drag: BalloonDrag = "linear"
 
     def __post_init__(self) -> None:
         def need(ok: bool, msg: str) -> None:
@@ -337,6 +350,9 @@ class FlightConfig:
              "knot_mass_kg must be >= 0")
         need(0.05 < self.knot_fraction < 0.95, "knot_fraction must be in (0.05, 0.95)")
         need(self.sonde_mass_kg > 0.0, "sonde_mass_kg must be positive")
+        need(self.balloon_drag in BALLOON_DRAG_MODELS,
+             f"balloon_drag must be one of {', '.join(BALLOON_DRAG_MODELS)}, "
+             f"not {self.balloon_drag!r}")
 
     @property
     def g0_mps2(self) -> float:
@@ -559,6 +575,214 @@ def double_pendulum_forcing_sigma_mps2(
 
 
 # --------------------------------------------------------------------------------------
+# The quadratic-drag balloon (option ``balloon_drag="quadratic"``)
+# --------------------------------------------------------------------------------------
+HELIUM_AIR_DENSITY_RATIO: float = 0.169 / 1.225
+"""Density of helium over that of air at the same pressure and temperature (molar masses
+4.003 / 28.96 = 0.138; the ratio of :func:`balloon_drag_time_constant_s`'s defaults)."""
+
+
+@dataclass(frozen=True)
+class QuadraticBalloonRig:
+    """The expanding balloon in quadratic drag, from the launch state (SI units).
+
+    Attributes
+    ----------
+    m_eff_kg : balloon + payload + lift gas + added mass ``0.5 rho V`` (kg); constant
+        with height (``rho V`` is).
+    free_lift_n : free lift ``F`` (N); constant with height.
+    k0_kgpm : ``0.5 rho0 Cd A0`` at the launch site (kg/m), set so that the drag at the
+        ascent rate balances the free lift: ``k0 = F / V0^2``.
+    rho0_kgpm3 : air density at the launch site (kg/m^3).
+    volume0_m3, diameter0_m : balloon volume and diameter at the launch site.
+    """
+
+    m_eff_kg: float
+    free_lift_n: float
+    k0_kgpm: float
+    rho0_kgpm3: float
+    volume0_m3: float
+    diameter0_m: float
+
+    @property
+    def drag_coefficient(self) -> float:
+        """``Cd`` implied by ``k0`` and the launch diameter."""
+        area = 0.25 * math.pi * self.diameter0_m**2
+        return 2.0 * self.k0_kgpm / (self.rho0_kgpm3 * area)
+
+    def k_kgpm(self, rho_kgpm3: ArrayLike) -> FloatArray:
+        """``0.5 rho Cd A`` at density ``rho``: ``k0 (rho / rho0)^(1/3)`` (``A ~ rho^(-2/3)``)."""
+        return self.k0_kgpm * (np.asarray(rho_kgpm3, dtype=np.float64) / self.rho0_kgpm3) ** (
+            1.0 / 3.0)
+
+    def terminal_ascent_mps(self, rho_kgpm3: ArrayLike) -> FloatArray:
+        """Ascent rate in still air where drag balances the free lift: ``sqrt(F / k)``."""
+        return np.sqrt(self.free_lift_n / self.k_kgpm(rho_kgpm3))
+
+    def horizontal_tau_s(self, rho_kgpm3: ArrayLike, w_rel_mps: ArrayLike | None = None
+                         ) -> FloatArray:
+        """Small-signal horizontal response time ``m_eff / (k |w_rel|)`` (s).
+
+        The derivative of ``k |v| v_h`` by ``v_h`` at zero horizontal relative velocity is
+        ``k |w_rel|``; ``w_rel`` defaults to the terminal ascent (then
+        ``tau = m_eff / sqrt(F k)``, proportional to ``rho^(-1/6)``).
+        """
+        k = self.k_kgpm(rho_kgpm3)
+        w = self.terminal_ascent_mps(rho_kgpm3) if w_rel_mps is None else np.asarray(
+            w_rel_mps, dtype=np.float64)
+        return np.asarray(self.m_eff_kg / (k * w))
+
+
+def quadratic_balloon_rig(
+    rho0_kgpm3: float,
+    ascent_rate_mps: float = 5.0,
+    balloon_mass_kg: float = 0.2,
+    payload_mass_kg: float = 0.12,
+    free_lift_kg: float = 0.3,
+    added_mass_coeff: float = 0.5,
+    g0_mps2: float = 9.80665,
+) -> QuadraticBalloonRig:
+    """The rig of :func:`balloon_drag_time_constant_s` as an expanding balloon.
+
+    Helium at the ambient pressure and temperature (density ``0.138 rho``) lifts the gross
+    mass plus the free lift at the launch density ``rho0``::
+
+        V0 = (m_balloon + m_payload + free_lift) / (rho0 (1 - 0.138))
+        m_eff = m_balloon + m_payload + 0.138 rho0 V0 + C_a rho0 V0
+        F = free_lift g0,   k0 = 0.5 rho0 Cd A0 = F / ascent_rate^2
+
+    ``Cd`` is whatever makes the rig rise at ``ascent_rate_mps`` in still air at the
+    launch site (0.23 for the defaults: a 1.04 m sphere above its drag crisis, Reynolds
+    number 3.5e5). ``m_eff V0 / F`` is :func:`balloon_drag_time_constant_s` of the same
+    rig for any ``rho0`` (``rho0 V0`` does not depend on it).
+    """
+    gross_kg = balloon_mass_kg + payload_mass_kg + free_lift_kg
+    vol = gross_kg / (rho0_kgpm3 * (1.0 - HELIUM_AIR_DENSITY_RATIO))
+    m_eff = (balloon_mass_kg + payload_mass_kg + HELIUM_AIR_DENSITY_RATIO * rho0_kgpm3 * vol
+             + added_mass_coeff * rho0_kgpm3 * vol)
+    F = free_lift_kg * g0_mps2
+    return QuadraticBalloonRig(m_eff_kg=m_eff, free_lift_n=F, k0_kgpm=F / ascent_rate_mps**2,
+                               rho0_kgpm3=rho0_kgpm3, volume0_m3=vol,
+                               diameter0_m=(6.0 * vol / math.pi) ** (1.0 / 3.0))
+
+
+def _air_density_kgpm3(h_m: ArrayLike, geoid_undulation_m: float) -> FloatArray:
+    """USSA76 density at ellipsoidal height ``h_m`` (the wind look-up's MSL convention)."""
+    h_geop = atmosphere.geometric_to_geopotential(np.asarray(h_m) - geoid_undulation_m)
+    return np.asarray(atmosphere.density_kgm3(h_geop), dtype=np.float64)
+
+
+def _integrate_quadratic_balloon(
+    rig: QuadraticBalloonRig, t: FloatArray, r: FloatArray, r_mid: FloatArray,
+    air: FloatArray, h_start_m: float, h_tab_m: FloatArray, k_tab: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Classical RK4 of the 3-D balloon on the physics grid (pure floats; ~0.5 s / hour).
+
+    ``m_eff dv/dt = r F e_z - k(h) |v - a| (v - a)``, ``dh/dt = v_z``, with the air velocity
+    ``a`` (K, 3) already ramped, linear between samples; ``k(h)`` interpolated linearly
+    in the uniform table ``h_tab_m, k_tab``. Returns velocity (K, 3), acceleration (K, 3)
+    (the right-hand side at the samples) and height (K,).
+    """
+    dt = float(t[1] - t[0])
+    K = t.shape[0]
+    h_lo = float(h_tab_m[0])
+    dz = float(h_tab_m[1] - h_tab_m[0])
+    n_tab = k_tab.shape[0]
+    kt = k_tab.tolist()
+    m = rig.m_eff_kg
+    F = rig.free_lift_n
+
+    def k_of(h: float) -> float:
+        x = (h - h_lo) / dz
+        i = int(x)
+        if i < 0:
+            return kt[0]
+        if i >= n_tab - 1:
+            return kt[-1]
+        f = x - i
+        return kt[i] + f * (kt[i + 1] - kt[i])
+
+    def rhs(u: float, v: float, w: float, h: float, au: float, av: float, aw: float,
+            rr: float) -> tuple[float, float, float]:
+        du, dv, dw_ = u - au, v - av, w - aw
+        c = k_of(h) * math.sqrt(du * du + dv * dv + dw_ * dw_) / m
+        return -c * du, -c * dv, rr * F / m - c * dw_
+
+    A = air.tolist()
+    Am = (0.5 * (air[1:] + air[:-1])).tolist()
+    R = r.tolist()
+    Rm = r_mid.tolist()
+    out_v = np.zeros((K, 3))
+    out_a = np.zeros((K, 3))
+    out_h = np.empty(K)
+    u = v = w = 0.0
+    h = h_start_m
+    out_h[0] = h
+    h2 = 0.5 * dt
+    for j in range(K - 1):
+        a0, am, a1 = A[j], Am[j], A[j + 1]
+        k1 = rhs(u, v, w, h, a0[0], a0[1], a0[2], R[j])
+        k2 = rhs(u + h2 * k1[0], v + h2 * k1[1], w + h2 * k1[2], h + h2 * w,
+                 am[0], am[1], am[2], Rm[j])
+        w2 = w + h2 * k1[2]
+        k3 = rhs(u + h2 * k2[0], v + h2 * k2[1], w + h2 * k2[2], h + h2 * w2,
+                 am[0], am[1], am[2], Rm[j])
+        w3 = w + h2 * k2[2]
+        k4 = rhs(u + dt * k3[0], v + dt * k3[1], w + dt * k3[2], h + dt * w3,
+                 a1[0], a1[1], a1[2], R[j + 1])
+        w4 = w + dt * k3[2]
+        out_a[j] = k1
+        h += dt / 6.0 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+        u += dt / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        v += dt / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        w += dt / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+        out_v[j + 1] = (u, v, w)
+        out_h[j + 1] = h
+    aK = A[K - 1]
+    out_a[K - 1] = rhs(u, v, w, h, aK[0], aK[1], aK[2], R[K - 1])
+    return out_v, out_a, out_h
+
+
+def _quadratic_balloon_motion(
+    cfg: FlightConfig, t: FloatArray, r: FloatArray, dw: FloatArray, wind: WindLike,
+    h_start_m: float,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Balloon velocity, acceleration and height of the quadratic-drag option.
+
+    The air is ``r(t) (W(h_b, t), dw(t))``: the horizontal wind at the balloon's height and
+    the ascent-rate process as vertical air motion. ``W`` is looked up at the heights of
+    the previous pass (first pass: the still-air terminal ascent), repeated until the
+    heights agree to 1 mm (2-3 passes: the height depends on the wind only through
+    ``|v_rel|``).
+    """
+    rho0 = float(_air_density_kgpm3(cfg.h0_m, cfg.geoid_undulation_m))
+    rig = quadratic_balloon_rig(rho0, cfg.ascent_rate_mps, g0_mps2=cfg.g0_mps2)
+    dt = cfg.physics_dt_s
+    r_mid = release_ramp(t[:-1] + 0.5 * dt, float(t[0]), cfg.release_s)
+    w_top = float(rig.terminal_ascent_mps(_air_density_kgpm3(30000.0, 0.0)))
+    h_hi = h_start_m + (w_top + 4.0 * cfg.ascent_rate_sigma_mps) * float(t[-1] - t[0]) + 500.0
+    h_tab = np.arange(h_start_m - 200.0, h_hi, 2.0)
+    k_tab = rig.k_kgpm(_air_density_kgpm3(h_tab, cfg.geoid_undulation_m))
+    w_still = r * rig.terminal_ascent_mps(
+        _air_density_kgpm3(h_start_m + cfg.ascent_rate_mps * (t - t[0]), cfg.geoid_undulation_m))
+    h_guess = h_start_m + np.concatenate([[0.0], np.cumsum(0.5 * (w_still[1:] + w_still[:-1])
+                                                           * dt)])
+    air = np.zeros((t.shape[0], 3))
+    air[:, 2] = r * dw
+    for _ in range(8):
+        W = np.asarray(wind.uv_mps(h_guess - cfg.geoid_undulation_m, t),
+                       dtype=np.float64).reshape(-1, 2)
+        air[:, :2] = r[:, None] * W
+        v_b, a_b, h_b = _integrate_quadratic_balloon(rig, t, r, r_mid, air, h_start_m,
+                                                     h_tab, k_tab)
+        done = float(np.max(np.abs(h_b - h_guess))) < 1e-3
+        h_guess = h_b
+        if done:
+            break
+    return v_b, a_b, h_b
+
+
+# --------------------------------------------------------------------------------------
 # The flight
 # --------------------------------------------------------------------------------------
 _MARGIN_S = 10.0
@@ -606,6 +830,12 @@ def simulate_motion(
         sig_f = pendulum_forcing_sigma_mps2(omega0, zeta, cfg.pendulum_forcing_corr_s,
                                             cfg.pendulum_speed_rms_mps)
     a_f = smooth_gauss_markov(rng, K, dt, sig_f, cfg.pendulum_forcing_corr_s, m=2)
+    if cfg.balloon_drag == "quadratic":
+        spin_q = 0.0 if math.isinf(cfg.spin_period_s) else 2.0 * math.pi / cfg.spin_period_s
+        spin_r = r * spin_q * (1.0 + ds)
+        spin_r[0] = 0.0
+        return _quadratic_motion(cfg, np.asarray(t, dtype=np.float64), r, dw, a_f, x0, wind,
+                                 spin_r, psi0, K2 if flexible else None)
 
     # --- vertical: balloon (and sonde) ascent ---------------------------------------
     tau_h = cfg.drag_tau_s
@@ -702,6 +932,78 @@ def _double_pendulum_motion(
     v_b[0] = 0.0
     knot = saturate_swing_offset(s[:, 1, :], L1)
     lower = saturate_swing_offset(s[:, 3, :] - s[:, 1, :], L2)
+    knot[0] = x_init[0]
+    lower[0] = x_init[1] - x_init[0]
+    return MotionSamples(t_s=t, balloon_v_n=v_b, offset_h_n=knot + lower, spin_rate_rps=spin,
+                         line_length_m=L, psi0_rad=psi0, knot_offset_h_n=knot,
+                         knot_line_length_m=L1, axis_tilt_rad=cfg.sonde_axis_tilt_rad,
+                         axis_tilt_azimuth_rad=cfg.sonde_axis_tilt_azimuth_rad)
+
+
+def _quadratic_motion(
+    cfg: FlightConfig, t: FloatArray, r: FloatArray, dw: FloatArray, a_f: FloatArray,
+    x0: FloatArray, wind: WindLike, spin: FloatArray, psi0: float, K2: FloatArray | None,
+) -> MotionSamples:
+    """The quadratic-drag balloon, then the pendulum driven by its acceleration.
+
+    The balloon does not feel the sonde, so its motion is integrated first
+    (:func:`_quadratic_balloon_motion`) and the (single or double) pendulum of the linear
+    option is solved with the balloon's acceleration ``a_b`` as input, per axis::
+
+        x'' = -a_b - 2 zeta omega0 x' - omega0^2 x + r a_f + omega0^2 x0 (1 - r)
+
+    (flexible line: ``x1'' = -a_b - K[0] x - c x1' + h1``, ``x2'' = -a_b - K[1] x - c x2'
+    + h2``, the inputs of :func:`_double_pendulum_motion`).
+    """
+    dt = cfg.physics_dt_s
+    L = cfg.line_length_m
+    S0 = math.sqrt(L * L - float(x0 @ x0))
+    v_b, a_b, _ = _quadratic_balloon_motion(cfg, t, r, dw, wind, cfg.h0_m + S0)
+    v_b[0] = 0.0
+    omega0 = math.sqrt(cfg.g0_mps2 / L)
+    zeta = cfg.pendulum_damping_ratio
+    Kn = t.shape[0]
+    if K2 is None:
+        A = np.array([[0.0, 1.0], [-(omega0**2), -2.0 * zeta * omega0]])
+        B = np.array([[0.0, 0.0], [-1.0, 1.0]])
+        u = np.empty((Kn, 2, 2))
+        u[:, 0, :] = a_b[:, :2]
+        u[:, 1, :] = r[:, None] * a_f + omega0**2 * (1.0 - r)[:, None] * x0[None, :]
+        s0 = np.zeros((2, 2))
+        s0[0] = x0
+        s = _lsim_foh(A, B, u, dt, s0)
+        off = saturate_swing_offset(s[:, 0, :], L)
+        off[0] = x0
+        return MotionSamples(t_s=t, balloon_v_n=v_b, offset_h_n=off, spin_rate_rps=spin,
+                             line_length_m=L, psi0_rad=psi0,
+                             axis_tilt_rad=cfg.sonde_axis_tilt_rad,
+                             axis_tilt_azimuth_rad=cfg.sonde_axis_tilt_azimuth_rad)
+    L1 = cfg.knot_fraction * L
+    L2 = L - L1
+    c = 2.0 * zeta * omega0
+    A = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [-K2[0, 0], -c, -K2[0, 1], 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+            [-K2[1, 0], 0.0, -K2[1, 1], -c],
+        ]
+    )
+    B = np.zeros((4, 3))
+    B[1, 0] = B[3, 0] = -1.0
+    B[1, 1] = B[3, 2] = 1.0
+    x_init = np.stack([cfg.knot_fraction * x0, x0])
+    hold = K2 @ x_init
+    u = np.empty((Kn, 3, 2))
+    u[:, 0, :] = a_b[:, :2]
+    u[:, 1, :] = (1.0 - r)[:, None] * hold[0][None, :]
+    u[:, 2, :] = r[:, None] * a_f + (1.0 - r)[:, None] * hold[1][None, :]
+    s0 = np.zeros((4, 2))
+    s0[0] = x_init[0]
+    s0[2] = x_init[1]
+    s = _lsim_foh(A, B, u, dt, s0)
+    knot = saturate_swing_offset(s[:, 0, :], L1)
+    lower = saturate_swing_offset(s[:, 2, :] - s[:, 0, :], L2)
     knot[0] = x_init[0]
     lower[0] = x_init[1] - x_init[0]
     return MotionSamples(t_s=t, balloon_v_n=v_b, offset_h_n=knot + lower, spin_rate_rps=spin,
