@@ -27,6 +27,31 @@ Balloon horizontal motion (linearised quadratic drag, frozen wind)::
     dv_b/dt = (r(t) W(h_b(t), t) - v_b) / drag_tau_s
 
     with ``W`` the wind field at the balloon's height.
+Quadratic-drag balloon (option ``balloon_drag="quadratic"``; replaces the two lags above)::
+
+    m_eff dv_b/dt = r(t) F e_z - k(h_b) |v_b - a| (v_b - a),    dh_b/dt = w_b
+    a = r(t) (W_e(h_b, t), W_n(h_b, t), dw(t))
+    k(h) = 0.5 rho(h) Cd A(h) = k0 (rho(h) / rho0)^(1/3)
+
+    the 3-D relative velocity, ascent included; ``dw`` (the ascent-rate process above)
+    enters as vertical air motion. The lift gas is at the ambient pressure and
+    temperature, so the volume grows as ``1/rho`` at constant gas mass: the buoyancy
+    minus the weight, i.e. the free lift ``F``, stays constant, so does the added mass
+    ``0.5 rho Vol`` and with it ``m_eff``; the diameter grows as ``rho^(-1/3)`` and the
+    area as ``rho^(-2/3)``. ``rho`` is the U.S. Standard Atmosphere 1976 [USSA76] at the
+    balloon's height. ``k0 = F / V0^2`` makes the still-air terminal ascent at the
+    launch site ``V0 = ascent_rate_mps`` (:func:`quadratic_balloon_rig`; ``Cd`` 0.23 for
+    the default rig, a 1.04 m balloon). In still air the balloon then rises at
+    ``V0 (rho0/rho)^(1/6)`` (5.0 m/s at the ground, 6.0 at 10 km, 7.7 at 20 km) and its
+    small-signal horizontal response time is ``m_eff / (k |w_rel|)``, at the terminal
+    ascent ``m_eff / sqrt(F k)``: 1.32 s at the ground (the linear option's
+    :func:`balloon_drag_time_constant_s`), 1.58 s at 10 km, 2.04 s at 20 km; a large
+    horizontal relative velocity shortens it (``|v_rel|`` grows). Integrated with the
+    classical 4th-order Runge-Kutta scheme on the physics grid (explicit, inputs linear
+    between samples; the step is 4 % of the time constant). The wind is looked up at the
+    heights of the previous pass until they agree to 1 mm (2-3 passes); ~0.5 s of
+    integration per hour of flight. The pendulum below is then driven by the integrated
+    ``dv_b/dt``.
 Pendulum (small-angle, moving pivot; ``x`` = sonde horizontal position relative to the
 balloon, ``omega0^2 = g0/L``)::
 
@@ -116,10 +141,19 @@ Defaults and their sources
 
 Simplifications (each makes the truth smoother or simpler than nature)
 ---------------------------------------------------------------------
-* The balloon is a point driven by linearised drag with one time constant; it is not
-  affected by the sonde (the line tension's horizontal component is neglected), has no
-  wake-induced oscillation of its own (that excitation is lumped into ``a_f`` acting on
-  the pendulum) and does not expand or change drag with height.
+* By default the balloon is a point driven by linearised drag with one time constant and
+  does not expand or change drag with height. Either option: it is not affected by the
+  sonde (the line tension's horizontal component is neglected), and has no wake-induced
+  oscillation of its own (that excitation is lumped into ``a_f`` acting on the pendulum).
+* The quadratic option: a sphere of constant ``Cd`` (no Reynolds-number dependence, no
+  drag crisis, though the rig's Reynolds number, 3e5 at the ground and ~1e5 at 20 km, is
+  near it), gas at the ambient temperature (no superheating, no skin tension or
+  superpressure, no gas loss), so the ascent rate grows as ``rho^(-1/6)`` where
+  observed ascents vary less (the Lindenberg GDP's mean drifts from 4.6 to 5.1 m/s);
+  added-mass coefficient 0.5 (a sphere in potential flow) at every acceleration; the
+  standard atmosphere's density, not a sounding's; the drag acts at the balloon's
+  centre with the payload's own drag neglected; no vertical air motion beyond the
+  ascent-rate process.
 * By default the line is rigid, straight and massless; the flexible option is two rigid
   massless segments joined at one point mass (no distributed line modes, no stretch).
   Either way it is at full length at release (no unwinder paying it out) and pivots at
@@ -149,7 +183,7 @@ Simplifications (each makes the truth smoother or simpler than nature)
   vector at the sonde).
 
 References: [CIMO8] Part I ch. 12-13; [GRUAN-GDP-LIN]; [GRUAN-TD8]; [Ye]; [Groves];
-[WGS84]; [VanLoan]; [Goldstein].
+[WGS84]; [VanLoan]; [Goldstein]; [USSA76].
 """
 
 from __future__ import annotations
