@@ -49,8 +49,8 @@ Quadratic-drag balloon (option ``balloon_drag="quadratic"``; replaces the two la
     horizontal relative velocity shortens it (``|v_rel|`` grows). Integrated with the
     classical 4th-order Runge-Kutta scheme on the physics grid (explicit, inputs linear
     between samples; the step is 4 % of the time constant). The wind is looked up at the
-    heights of the previous pass until they agree to 1 mm (2-3 passes); ~0.5 s of
-    integration per hour of flight. The pendulum below is then driven by the integrated
+    heights of the previous pass until they agree to 1 mm (3-4 passes of ~2 s per hour
+    of flight, a pure-Python loop). The pendulum below is then driven by the integrated
     ``dv_b/dt``.
 Pendulum (small-angle, moving pivot; ``x`` = sonde horizontal position relative to the
 balloon, ``omega0^2 = g0/L``)::
@@ -710,7 +710,7 @@ def _integrate_quadratic_balloon(
     rig: QuadraticBalloonRig, t: FloatArray, r: FloatArray, r_mid: FloatArray,
     air: FloatArray, h_start_m: float, h_tab_m: FloatArray, k_tab: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Classical RK4 of the 3-D balloon on the physics grid (pure floats; ~0.5 s / hour).
+    """Classical RK4 of the 3-D balloon on the physics grid (pure floats; ~2 s per hour).
 
     ``m_eff dv/dt = r F e_z - k(h) |v - a| (v - a)``, ``dh/dt = v_z``, with the air velocity
     ``a`` (K, 3) already ramped, linear between samples; ``k(h)`` interpolated linearly
@@ -786,7 +786,7 @@ def _quadratic_balloon_motion(
     The air is ``r(t) (W(h_b, t), dw(t))``: the horizontal wind at the balloon's height and
     the ascent-rate process as vertical air motion. ``W`` is looked up at the heights of
     the previous pass (first pass: the still-air terminal ascent), repeated until the
-    heights agree to 1 mm (2-3 passes: the height depends on the wind only through
+    heights agree to 1 mm (3-4 passes: the height depends on the wind only through
     ``|v_rel|``).
     """
     rho0 = float(_air_density_kgpm3(cfg.h0_m, cfg.geoid_undulation_m))

@@ -167,7 +167,8 @@ def simulate_scenario(name_or_spec: str | ScenarioSpec, seed: int, *,
     profile_path : sounding file for profile-driven scenarios.
     keep_trajectory : also return the 100 Hz truth trajectory (memory: ~100 MB per hour).
     flight_options : further :class:`FlightConfig` fields (the flight model's options, e.g.
-        ``sonde_axis_tilt_rad``, ``knot_mass_kg``); they override the scenario's.
+        ``sonde_axis_tilt_rad``, ``knot_mass_kg``, ``balloon_drag``); they override the
+        scenario's.
     wind_field : use this wind field instead of the scenario's (e.g. a
         :class:`~inswind.models.wind.SinusoidWindField` for resolution measurements); the
         wind stream of the seed is then unused.
