@@ -291,7 +291,8 @@ def summarise(results: list[dict[str, object]]) -> str:
                   key=lambda k: (k[0], list(LINES).index(k[2])))
     balloons = sorted({str(r.get("balloon", "linear")) for r in results})
     out.append(f"balloon: {', '.join(balloons)}")
-    taus = [r["balloon_tau_s"] for r in results if "balloon_tau_s" in r]
+    taus: list[dict[str, float]] = [r["balloon_tau_s"] for r in results  # type: ignore[misc]
+                                    if "balloon_tau_s" in r]
     if taus:
         out.append("balloon small-signal tau along the flights: "
                    f"{min(x['min'] for x in taus):.2f}-{max(x['max'] for x in taus):.2f} s "

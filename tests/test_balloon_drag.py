@@ -43,8 +43,9 @@ class _StepWind:
 
 def _quiet(**kw: object) -> FlightConfig:
     """No random forcing, no ascent-rate fluctuation: the balloon's deterministic response."""
-    base = dict(pendulum_speed_rms_mps=0.0, ascent_rate_sigma_mps=0.0, spin_period_s=math.inf,
-                prelaunch_tilt_sigma_rad=0.0, prelaunch_yaw_rad=0.0)
+    base: dict[str, object] = dict(
+        pendulum_speed_rms_mps=0.0, ascent_rate_sigma_mps=0.0, spin_period_s=math.inf,
+        prelaunch_tilt_sigma_rad=0.0, prelaunch_yaw_rad=0.0)
     base.update(kw)
     return FlightConfig(**base)  # type: ignore[arg-type]
 

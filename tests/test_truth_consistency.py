@@ -44,6 +44,7 @@ and the direction to the balloon.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -292,13 +293,15 @@ def test_body_z_along_line(flight: Trajectory) -> None:
     np.testing.assert_allclose(np.linalg.norm(flight.offset_n, axis=1), 30.0, rtol=1e-12)
 
 
-# --- the flight model's options: sonde axis off the line, flexible (two-segment) line -------
+# --- the flight model's options: sonde axis off the line, flexible line, quadratic balloon --
 TILT_RAD = math.radians(4.0)
-VARIANTS = {
+VARIANTS: dict[str, dict[str, Any]] = {
     "axis_tilt": dict(sonde_axis_tilt_rad=TILT_RAD, sonde_axis_tilt_azimuth_rad=0.7),
     "flexible": dict(knot_mass_kg=0.02, knot_fraction=0.5),
     "flexible_tilt": dict(knot_mass_kg=0.02, knot_fraction=0.4, sonde_axis_tilt_rad=TILT_RAD,
                           sonde_axis_tilt_azimuth_rad=-2.0),
+    "quadratic": dict(balloon_drag="quadratic"),
+    "quadratic_flexible": dict(knot_mass_kg=0.02, knot_fraction=0.5, balloon_drag="quadratic"),
 }
 
 
