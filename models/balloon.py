@@ -318,7 +318,8 @@ class FlightConfig:
         ``drag_tau_s``; ``"quadratic"``: the expanding balloon in quadratic drag of the
         3-D relative velocity (:func:`quadratic_balloon_rig`, "Quadratic-drag balloon" in
         the module doc); ``drag_tau_s`` is then unused, the rig's own response time
-        (1.32 s at the ground for 5 m/s) grows with height.
+        (1.32 s at the ground for 5 m/s) grows with height, and ``ascent_rate_mps`` is
+        the still-air ascent at the launch site (it grows with height).
     """
 
     lat0_deg: float = 52.209403
