@@ -74,7 +74,7 @@ from typing import Any
 
 import numpy as np
 
-from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator
+from inswind.estimators.fgo import FactorGraphConfig, FactorGraphEstimator, apply_overrides
 from inswind.scenarios.bound_run import run_scenario_bound
 from inswind.scenarios.evaluation.bounds import (
     aiding_of,
@@ -112,9 +112,11 @@ def no_fix_intervals_s(t_after_launch_s: np.ndarray, ok: np.ndarray,
 
 def run_flight(outage_s: float, preset: str, calibration: str, seed: int,
                modes: Sequence[str] = MODES, scenario: str = SCENARIO,
-               jam_start_s: float = JAM_START_S) -> dict[str, Any]:
+               jam_start_s: float = JAM_START_S, overrides: Sequence[str] = ()
+               ) -> dict[str, Any]:
     """Simulate one jammed flight, run ``fgo`` in each mode and the bound; per-layer
-    records of the outage layers per mode."""
+    records of the outage layers per mode. ``overrides``: ``KEY=JSON`` options of the
+    estimator's configuration (:func:`~inswind.estimators.fgo.apply_overrides`)."""
     t0 = time.monotonic()
     duration_s = jam_start_s + outage_s + AFTER_S
     fl = simulate_scenario(scenario, seed, duration_s=duration_s,
@@ -145,8 +147,9 @@ def run_flight(outage_s: float, preset: str, calibration: str, seed: int,
                                sim_s=t1 - t0, bound_s=bound_s, modes={})
     for mode in modes:
         t2 = time.monotonic()
-        est = FactorGraphEstimator(FactorGraphConfig(calibration=calibration,
-                                                     sensor_suite=preset, mode=mode))
+        est = FactorGraphEstimator(apply_overrides(FactorGraphConfig(
+            calibration=calibration, sensor_suite=preset, mode=mode),  # type: ignore[arg-type]
+            {k: json.loads(v) for k, v in (s.split("=", 1) for s in overrides)}))
         for f in fl.frames:
             est.push(f)
         prof = est.finish()
@@ -186,7 +189,11 @@ def run_flight(outage_s: float, preset: str, calibration: str, seed: int,
             layers["floor"].append(floor_flight)
         rec["modes"][mode] = dict(layers=outage_layers, fix_layers=fix_layers,
                                   run_s=time.monotonic() - t2,
-                                  integrity=str(prof.diagnostics.get("gnss_integrity")))
+                                  integrity=str(prof.diagnostics.get("gnss_integrity")),
+                                  solve={k: prof.diagnostics.get(k) for k in (
+                                      "batch_total_s", "batch_error", "batch_refreshes",
+                                      "batch_lm_iterations", "batch_max_shift_m",
+                                      "batch_refresh_settled")})
     return rec
 
 
@@ -279,10 +286,11 @@ def _done(path: Path) -> dict[Key, dict[str, Any]]:
     return out
 
 
-def _work(args: tuple[float, str, str, int, tuple[str, ...], str, float]) -> dict[str, Any]:
-    outage_s, preset, cal, seed, modes, scenario, start = args
+def _work(args: tuple[float, str, str, int, tuple[str, ...], str, float, tuple[str, ...]]
+          ) -> dict[str, Any]:
+    outage_s, preset, cal, seed, modes, scenario, start, over = args
     try:
-        return run_flight(outage_s, preset, cal, seed, modes, scenario, start)
+        return run_flight(outage_s, preset, cal, seed, modes, scenario, start, over)
     except Exception as exc:  # noqa: BLE001 - one failed flight is reported, the rest run
         return dict(outage_s=outage_s, preset=preset, calibration=cal, seed=seed,
                     scenario=scenario, jam_start_s=start,
@@ -376,6 +384,9 @@ def main() -> None:
     ap.add_argument("--summary-only", action="store_true",
                     help="print the table of the records in --out and stop")
     ap.add_argument("--markdown", action="store_true", help="print the table as markdown")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                    help="estimator option by its dotted path (e.g. "
+                         "batch.refresh_passes=3); use a fresh --out per setting")
     a = ap.parse_args()
     done = _done(a.out)
     if not a.summary_only:
@@ -384,7 +395,8 @@ def main() -> None:
         if bad:
             ap.error(f"unknown mode(s) {', '.join(bad)}; known: {', '.join(MODES)}")
         # seed-major order: an interrupted run leaves whole seeds of every case
-        todo = [(o, p, c, s, modes, a.scenario, a.jam_start) for s in _csv(a.seeds, int)
+        todo = [(o, p, c, s, modes, a.scenario, a.jam_start, tuple(a.set))
+                for s in _csv(a.seeds, int)
                 for o in _csv(a.outages, float) for p in _csv(a.presets)
                 for c in _csv(a.calibrations)
                 if _key(o, p, c, s, a.scenario, a.jam_start) not in done]

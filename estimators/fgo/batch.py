@@ -127,6 +127,7 @@ class BatchEngine:
         # field are then re-evaluated there and the same solve continues (one refresh
         # costs no separate convergence tail)
         iters = trials = refreshes = 0
+        shifts: list[float] = []  # largest position change at each refresh check (m)
 
         def solver(lam: float = 1e-4, prev: LevenbergMarquardt | None = None
                    ) -> LevenbergMarquardt:
@@ -148,12 +149,18 @@ class BatchEngine:
             self._estimate = out
             return out
 
-        def maybe_refresh(est_: gtsam.Values) -> bool:
-            nonlocal p_eval, refreshes
+        def shift_since_made(est_: gtsam.Values) -> float:
+            """The largest position change (m) since the factors were made."""
             p_now = self._positions(est_)
             shift = max(float(np.linalg.norm(p_now[kf.index] - p_eval[kf.index]))
                         for kf in self.kfs)
             self.stats["batch_max_shift_m"] = shift
+            shifts.append(shift)
+            return shift
+
+        def maybe_refresh(est_: gtsam.Values) -> bool:
+            nonlocal p_eval, refreshes
+            shift = shift_since_made(est_)
             if refreshes >= self.cfg.batch.refresh_passes or (
                     shift < self.cfg.batch.refresh_min_shift_m):
                 return False
@@ -168,8 +175,24 @@ class BatchEngine:
         if maybe_refresh(est):        # gravity and field re-evaluated there,
             lm = solver(lm.lam, lm)
         est = solve(lm, est, self.cfg.batch.max_iterations)
-        if maybe_refresh(est):        # and once more if the solve still moved them
-            est = solve(solver(lm.lam, lm), est, 5)
+        if self.cfg.batch.refresh_schedule == "fixed":
+            if maybe_refresh(est):    # and once more if the solve still moved them
+                est = solve(solver(lm.lam, lm), est, 5)
+                shift_since_made(est)
+        else:
+            # "converge": while the solve moves some position more than
+            # refresh_min_shift_m from where the factors were made, re-make them there and
+            # solve again (up to refresh_passes refreshes in all). Such a solve follows a
+            # move of kilometres along a flat valley (an outage bridged by the IMU), where
+            # the velocity stop's small velocity steps do not mean the positions settled:
+            # it stops on the error decrease alone.
+            while maybe_refresh(est):
+                lm = solver(lm.lam, lm)
+                lm.velocity_tol_mps = None
+                est = solve(lm, est, self.cfg.batch.max_iterations)
+        # whether the solution's factors were made within refresh_min_shift_m of it
+        self.stats["batch_refresh_settled"] = bool(
+            self.stats["batch_max_shift_m"] < self.cfg.batch.refresh_min_shift_m)
         del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
         t_solve = time.perf_counter()
         self.result = est
@@ -204,6 +227,7 @@ class BatchEngine:
             "batch_keyframes": len(self.kfs), "batch_factors": int(self.graph.size()),
             "batch_lm_iterations": iters, "batch_lm_trials": trials,
             "batch_refreshes": refreshes,
+            "batch_refresh_shifts_m": " ".join(f"{x:.4g}" for x in shifts),
             "batch_init_s": t_init - t_start, "batch_solve_s": t_solve - t_init,
             "batch_marginals_s": t_marg - t_solve, "batch_total_s": t_marg - t_start,
         })

@@ -368,12 +368,23 @@ class BatchConfig:
     velocity_tol_mps : float or None
         The solve also stops once an accepted step at the damping floor moves no velocity
         by more than this (m/s); None: error decrease only.
+    refresh_schedule : {"fixed", "converge"}
+        ``"fixed"``: a refresh after the first 3 iterations and one after the main solve
+        (then 5 more iterations), each only while ``refresh_passes`` allows.
+        ``"converge"``: the first refresh as in ``"fixed"``, then, after each solve,
+        refresh and solve again (``max_iterations``, stopping on the error decrease only,
+        not on ``velocity_tol_mps``) while some position moved more than
+        ``refresh_min_shift_m`` since the factors were made, up to ``refresh_passes``
+        refreshes in all; the diagnostics' ``batch_refresh_settled`` says whether the
+        solution's factors were made within that distance of it. For flights whose
+        positions move kilometres in the solve (a long GNSS outage, INS-only).
     """
 
     max_iterations: int = 10
     refresh_passes: int = 1
     refresh_min_shift_m: float = 200.0
     velocity_tol_mps: float | None = 0.25
+    refresh_schedule: Literal["fixed", "converge"] = "fixed"
 
     def __post_init__(self) -> None:
         if self.max_iterations < 1:
@@ -384,6 +395,9 @@ class BatchConfig:
             raise ValueError("refresh_min_shift_m must be >= 0")
         if self.velocity_tol_mps is not None:
             _positive("velocity_tol_mps", self.velocity_tol_mps)
+        if self.refresh_schedule not in ("fixed", "converge"):
+            raise ValueError(f"refresh_schedule must be 'fixed' or 'converge', "
+                             f"not {self.refresh_schedule!r}")
 
 
 @dataclass(frozen=True)
