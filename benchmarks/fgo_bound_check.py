@@ -130,7 +130,9 @@ def main() -> None:
                          if sel.any() else float("nan"))
         extra = {k: diag[k] for k in ("batch_lm_iterations", "batch_init_smoother_fallbacks",
                                       "batch_error", "smoother_fallbacks",
-                                      "batch_total_s") if k in diag}
+                                      "batch_total_s", "batch_refreshes",
+                                      "batch_refresh_settled", "batch_refresh_shifts_m")
+                 if k in diag}
         print(f"  seed {seed}: {len(r)} layers, wall {wall:.1f} s, first layer (t {first[0]:.0f}"
               f" s) error east {first[1]:.2f} north {first[2]:.2f} m/s, coverage {cov:.2f}; "
               f"RMS per component at {a.times} s: "

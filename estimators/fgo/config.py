@@ -361,7 +361,8 @@ class BatchConfig:
     refresh_passes : int
         At most this many re-solves after re-evaluating gravity and the model field at
         the solution (skipped when no position moved more than ``refresh_min_shift_m``
-        since those were evaluated).
+        since those were evaluated). The ``"fixed"`` schedule has two refresh points, so
+        more than 2 acts only with ``refresh_schedule="converge"``.
     refresh_min_shift_m : float
         Position change (m) that makes a refresh worth its solve (200 m tilts gravity by
         31 urad, 0.3 mm/s^2).
