@@ -935,8 +935,6 @@ def _double_pendulum_motion(
     """
     dt = cfg.physics_dt_s
     L = cfg.line_length_m
-    L1 = cfg.knot_fraction * L
-    L2 = L - L1
     tau_h = cfg.drag_tau_s
     c = 2.0 * cfg.pendulum_damping_ratio * math.sqrt(cfg.g0_mps2 / L)
     A = np.array(
@@ -952,21 +950,42 @@ def _double_pendulum_motion(
     B[0, 0] = 1.0 / tau_h
     B[2, 0] = B[4, 0] = -1.0 / tau_h
     B[2, 1] = B[4, 2] = 1.0
-    x_init = np.stack([cfg.knot_fraction * x0, x0])  # (2 masses, 2 axes)
-    hold = K2 @ x_init  # (2, 2 axes)
-    Kn = t.shape[0]
-    u = np.empty((Kn, 3, 2))
-    u[:, 0, :] = r[:, None] * W
-    u[:, 1, :] = (1.0 - r)[:, None] * hold[0][None, :]
-    u[:, 2, :] = r[:, None] * a_f + (1.0 - r)[:, None] * hold[1][None, :]
+    u, x_init = _flexible_inputs(cfg, r[:, None] * W, r, a_f, x0, K2)
     s0 = np.zeros((5, 2))
     s0[1] = x_init[0]
     s0[3] = x_init[1]
     s = _lsim_foh(A, B, u, dt, s0)  # (K, 5, 2)
     v_b = np.column_stack([s[:, 0, 0], s[:, 0, 1], w_b])
     v_b[0] = 0.0
-    knot = saturate_swing_offset(s[:, 1, :], L1)
-    lower = saturate_swing_offset(s[:, 3, :] - s[:, 1, :], L2)
+    return _flexible_samples(cfg, t, v_b, s[:, 1, :], s[:, 3, :], x_init, spin, psi0)
+
+
+def _flexible_inputs(cfg: FlightConfig, u_balloon: FloatArray, r: FloatArray,
+                     a_f: FloatArray, x0: FloatArray, K2: FloatArray
+                     ) -> tuple[FloatArray, FloatArray]:
+    """The flexible line's inputs ``[u_balloon, h1, h2]`` (K, 3, 2 axes) and the masses'
+    starting offsets ``x_init`` (2 masses, 2 axes): ``h1 = (1 - r) (K x0)[0]``, ``h2 = r
+    a_f + (1 - r) (K x0)[1]``, the knot at ``knot_fraction x0`` (the launcher's hand holds
+    the straight line at its pre-launch tilt and lets go with the ramp ``r``)."""
+    x_init = np.stack([cfg.knot_fraction * x0, x0])  # (2 masses, 2 axes)
+    hold = K2 @ x_init  # (2, 2 axes)
+    u = np.empty((r.shape[0], 3, 2))
+    u[:, 0, :] = u_balloon
+    u[:, 1, :] = (1.0 - r)[:, None] * hold[0][None, :]
+    u[:, 2, :] = r[:, None] * a_f + (1.0 - r)[:, None] * hold[1][None, :]
+    return u, x_init
+
+
+def _flexible_samples(cfg: FlightConfig, t: FloatArray, v_b: FloatArray, x1: FloatArray,
+                      x2: FloatArray, x_init: FloatArray, spin: FloatArray, psi0: float
+                      ) -> MotionSamples:
+    """:class:`MotionSamples` of the flexible line from the knot's and the sonde's offsets
+    from the balloon ``x1``, ``x2`` (K, 2), each segment kept inside its length
+    (:func:`saturate_swing_offset`) and the first sample at ``x_init``."""
+    L = cfg.line_length_m
+    L1 = cfg.knot_fraction * L
+    knot = saturate_swing_offset(x1, L1)
+    lower = saturate_swing_offset(x2 - x1, L - L1)
     knot[0] = x_init[0]
     lower[0] = x_init[1] - x_init[0]
     return MotionSamples(t_s=t, balloon_v_n=v_b, offset_h_n=knot + lower, spin_rate_rps=spin,
@@ -1013,8 +1032,6 @@ def _quadratic_motion(
                              line_length_m=L, psi0_rad=psi0,
                              axis_tilt_rad=cfg.sonde_axis_tilt_rad,
                              axis_tilt_azimuth_rad=cfg.sonde_axis_tilt_azimuth_rad)
-    L1 = cfg.knot_fraction * L
-    L2 = L - L1
     c = 2.0 * zeta * omega0
     A = np.array(
         [
@@ -1027,24 +1044,12 @@ def _quadratic_motion(
     B = np.zeros((4, 3))
     B[1, 0] = B[3, 0] = -1.0
     B[1, 1] = B[3, 2] = 1.0
-    x_init = np.stack([cfg.knot_fraction * x0, x0])
-    hold = K2 @ x_init
-    u = np.empty((Kn, 3, 2))
-    u[:, 0, :] = a_b[:, :2]
-    u[:, 1, :] = (1.0 - r)[:, None] * hold[0][None, :]
-    u[:, 2, :] = r[:, None] * a_f + (1.0 - r)[:, None] * hold[1][None, :]
+    u, x_init = _flexible_inputs(cfg, a_b[:, :2], r, a_f, x0, K2)
     s0 = np.zeros((4, 2))
     s0[0] = x_init[0]
     s0[2] = x_init[1]
     s = _lsim_foh(A, B, u, dt, s0)
-    knot = saturate_swing_offset(s[:, 0, :], L1)
-    lower = saturate_swing_offset(s[:, 2, :] - s[:, 0, :], L2)
-    knot[0] = x_init[0]
-    lower[0] = x_init[1] - x_init[0]
-    return MotionSamples(t_s=t, balloon_v_n=v_b, offset_h_n=knot + lower, spin_rate_rps=spin,
-                         line_length_m=L, psi0_rad=psi0, knot_offset_h_n=knot,
-                         knot_line_length_m=L1, axis_tilt_rad=cfg.sonde_axis_tilt_rad,
-                         axis_tilt_azimuth_rad=cfg.sonde_axis_tilt_azimuth_rad)
+    return _flexible_samples(cfg, t, v_b, s[:, 0, :], s[:, 2, :], x_init, spin, psi0)
 
 
 SWING_LIMIT_FRAC = 0.9   # largest horizontal offset as a fraction of the line length
