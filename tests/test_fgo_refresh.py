@@ -33,7 +33,7 @@ def test_converge_refreshes_while_positions_move_up_to_the_pass_limit(frames) ->
                   refresh_schedule="converge")
     assert fixed["batch_refreshes"] == 2
     assert conv["batch_refreshes"] == 4
-    assert conv["batch_refresh_settled"] is False
+    assert conv["batch_refresh_settled"] == 0
     # one check per refresh and one after the last solve
     assert len(str(conv["batch_refresh_shifts_m"]).split()) == 5
 
@@ -49,7 +49,7 @@ def test_converge_stops_once_no_position_moved_past_the_threshold(frames) -> Non
     assert shifts[0] > 1e-3
     assert d["batch_refreshes"] == 1
     assert shifts[-1] < 1e-3
-    assert d["batch_refresh_settled"] is True
+    assert d["batch_refresh_settled"] == 1
 
 
 def test_refresh_schedule_is_checked() -> None:

@@ -376,7 +376,7 @@ class BatchConfig:
         refresh and solve again (``max_iterations``, stopping on the error decrease only,
         not on ``velocity_tol_mps``) while some position moved more than
         ``refresh_min_shift_m`` since the factors were made, up to ``refresh_passes``
-        refreshes in all; the diagnostics' ``batch_refresh_settled`` says whether the
+        refreshes in all; the diagnostics' ``batch_refresh_settled`` (1 or 0) says whether the
         solution's factors were made within that distance of it. For flights whose
         positions move kilometres in the solve (a long GNSS outage, INS-only).
     """
