@@ -16,6 +16,7 @@ uniformly), the smoother's 0.44-0.56 m/s.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as dt
 import json
 import math
@@ -111,8 +112,9 @@ def scenario_trajectory(spec: ScenarioSpec, seed: int, *,
     fcfg = FlightConfig(lat0_deg=lat0_deg, lon0_deg=lon0_deg, h0_m=h0_m,
                         prelaunch_s=spec.prelaunch_s, duration_s=spec.duration_s,
                         ascent_rate_mps=spec.ascent_rate_mps, line_length_m=spec.line_length_m,
-                        spin_period_s=spec.spin_period_s,
-                        **({} if rate_hz is None else {"rate_hz": rate_hz}))
+                        spin_period_s=spec.spin_period_s)
+    if rate_hz is not None:
+        fcfg = dataclasses.replace(fcfg, rate_hz=rate_hz)
     return simulate_flight(fcfg, wind, rng_flight), spec
 
 

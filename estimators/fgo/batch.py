@@ -193,7 +193,7 @@ class BatchEngine:
         # 1 if the solution's factors were made within refresh_min_shift_m of it, else 0
         # (an int: diagnostics values are numbers, strings or null on the wire)
         self.stats["batch_refresh_settled"] = int(
-            self.stats["batch_max_shift_m"] < self.cfg.batch.refresh_min_shift_m)
+            shifts[-1] < self.cfg.batch.refresh_min_shift_m)
         del lm  # its damping rows (~9 MB per lambda) are not needed by the marginals
         t_solve = time.perf_counter()
         self.result = est
